@@ -1,0 +1,1 @@
+"""Models: hands (procedural and Menagerie), objects and scenes, built with mujoco.MjSpec."""

@@ -1,0 +1,1 @@
+"""Menagerie hands (registered on import). Placeholder until the Menagerie loader lands."""
