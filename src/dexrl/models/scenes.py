@@ -1,0 +1,143 @@
+"""Scenes: a hand placed by its palm frame, plus objects, sensors, lights and cameras (MjSpec).
+
+The hand's ``palm`` site is put at the world origin with its frame equal to the world frame,
+so in every scene x is the hand's transverse axis (little → thumb), y its longitudinal axis
+(wrist → fingers) and z the palm normal (up for an upward-facing hand).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from dexrl.models import hands as hands_mod
+from dexrl.models.hands import HandSpec
+
+OBJECT_BODY = "object"
+OBJECT_JOINT = "object_free"
+TARGET_BODY = "target"
+
+
+def _mat2quat(mat: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat).reshape(9))
+    return q
+
+
+def attach_hand(
+    scene: mujoco.MjSpec,
+    hand: HandSpec,
+    *,
+    palm_pos=(0.0, 0.0, 0.0),
+    palm_quat=(1.0, 0.0, 0.0, 0.0),
+) -> None:
+    """Attach ``hand`` to ``scene`` so that its palm site lies at ``palm_pos``/``palm_quat``."""
+    hspec = hand.mjspec()
+    p, r = hands_mod.palm_pose(hspec, hand.palm_site)
+    # T_world_root = T_world_palm * inv(T_root_palm)
+    r_des = np.zeros(9)
+    mujoco.mju_quat2Mat(r_des, np.asarray(palm_quat, dtype=float))
+    r_des = r_des.reshape(3, 3)
+    r_root = r_des @ r.T
+    p_root = np.asarray(palm_pos) - r_root @ p
+    frame = scene.worldbody.add_frame(pos=list(p_root), quat=list(_mat2quat(r_root)))
+    with warnings.catch_warnings():
+        # names stay unprefixed so that HandSpec names are the scene's names; the XML export
+        # of such a scene loads (tested), which is what the warning is about
+        warnings.simplefilter("ignore", UserWarning)
+        scene.attach(hspec, frame=frame, prefix="")
+
+
+def add_touch_sensors(scene: mujoco.MjSpec, hand: HandSpec, radius: float = 0.016) -> list[str]:
+    """A touch sensor (normal force in a sphere around the tip site) per fingertip."""
+    names = []
+    for finger, site_name in hand.fingertips.items():
+        tip = scene.site(site_name)
+        body = tip.parent
+        zone = body.add_site(
+            name=f"touch_zone_{finger}",
+            pos=list(tip.pos),
+            quat=list(tip.quat),
+            size=[radius, 0, 0],
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            group=4,
+            rgba=[1, 0, 0, 0.2],
+        )
+        scene.add_sensor(
+            name=f"touch_{finger}",
+            type=mujoco.mjtSensor.mjSENS_TOUCH,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=zone.name,
+        )
+        names.append(f"touch_{finger}")
+    return names
+
+
+def add_visuals(scene: mujoco.MjSpec, lookat=(0.0, 0.04, 0.02)) -> None:
+    scene.visual.global_.offwidth = 640
+    scene.visual.global_.offheight = 480
+    scene.worldbody.add_light(pos=[0, 0, 1.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
+    scene.worldbody.add_camera(
+        name="side",
+        pos=[lookat[0] + 0.35, lookat[1] - 0.25, lookat[2] + 0.3],
+        xyaxes=[0.58, 0.81, 0, -0.45, 0.33, 0.83],
+    )
+
+
+@dataclass(frozen=True)
+class ReorientSceneConfig:
+    cube_size: float = 0.04
+    """Cube side (m), SPEC.md §1."""
+    cube_density: float = 567.0
+    """kg/m³ (0.0363 kg for a 0.04 m cube), SPEC.md §1."""
+    control_hz: float = 30.0
+    substeps: int = 16
+    """Physics steps per control step; timestep = 1 / (control_hz * substeps)."""
+
+
+def reorient_scene(hand: HandSpec, cfg: ReorientSceneConfig | None = None) -> mujoco.MjSpec:
+    """An upward-facing hand, a free cube above the palm and a mocap target marker."""
+    cfg = cfg or ReorientSceneConfig()
+    scene = mujoco.MjSpec()
+    scene.modelname = f"reorient_{hand.name}"
+    scene.compiler.degree = False
+    scene.option.timestep = 1.0 / (cfg.control_hz * cfg.substeps)
+    scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    attach_hand(scene, hand)
+    half = cfg.cube_size / 2
+    obj = scene.worldbody.add_body(name=OBJECT_BODY, pos=[0, 0, half + 0.01])
+    obj.add_freejoint(name=OBJECT_JOINT)
+    obj.add_geom(
+        name="object_geom",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[half, half, half],
+        density=cfg.cube_density,
+        rgba=[0.9, 0.5, 0.1, 1],
+        condim=4,
+        friction=[1.0, 0.005, 0.001],
+    )
+    target = scene.worldbody.add_body(name=TARGET_BODY, mocap=True, pos=[0, 0.0, 0.1])
+    target.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[half, half, half],
+        contype=0,
+        conaffinity=0,
+        group=2,
+        rgba=[0.1, 0.8, 0.2, 0.3],
+    )
+    add_touch_sensors(scene, hand)
+    add_visuals(scene)
+    return scene
+
+
+TASK_SCENES = {"reorient": reorient_scene}
+
+
+def build_scene(hand: HandSpec, task: str) -> mujoco.MjSpec:
+    """The scene of a registered task for a hand; unknown task names are refused."""
+    if task not in TASK_SCENES:
+        raise KeyError(f"unknown task '{task}'; valid tasks: {', '.join(TASK_SCENES)}")
+    return TASK_SCENES[task](hand)

@@ -1,0 +1,85 @@
+"""The ``cpu`` backend: ``mujoco.batch.Batch`` (MuJoCo ≥ 4), threads in native code.
+
+Every field is bound once; the batch's live numpy arrays are wrapped by ``torch.from_numpy``,
+so reading ``sim.qpos`` costs no copy. Results are bit-identical at any thread count
+(``mujoco.batch`` guarantees it), so a seed gives one trajectory whatever ``nthread`` is.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import mujoco
+import mujoco.batch
+import numpy as np
+import torch
+
+from dexrl.sim.base import Sim
+
+_STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "act")
+_DERIVED = ("xpos", "xquat", "site_xpos", "site_xmat", "sensordata")
+
+
+def _view(a: np.ndarray) -> torch.Tensor:
+    with warnings.catch_warnings():
+        # derived fields are read-only to numpy; torch only reads them
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.from_numpy(a)
+
+
+class CpuSim(Sim):
+    def __init__(self, model: mujoco.MjModel, num_worlds: int, *, nthread: int = 0) -> None:
+        if int(num_worlds) < 1:
+            raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
+        nthread = int(nthread) or (os.cpu_count() or 1)
+        if nthread < 1:
+            raise ValueError(f"nthread must be >= 0 (0: all cores), got {nthread}")
+        self.model = model
+        self.num_worlds = int(num_worlds)
+        self.nthread = nthread
+        self.device = torch.device("cpu")
+        self.batch = mujoco.batch.Batch(model, self.num_worlds, nthread=nthread)
+        for name in _STATE + _DERIVED + ("time",):
+            if name == "act" and model.na == 0:
+                continue
+            arr = self.batch.bind(name)
+            setattr(self, name, _view(arr))
+        self._time_np = self.batch.bind("time")
+        self.batch.reset()
+        self.unstable_count = 0
+
+    def step(self, nstep: int) -> torch.Tensor:
+        # mj_step resets a world whose accelerations blow up (and warns): its time then goes
+        # back instead of forward, which is how such a world is recognised here.
+        before = self._time_np.copy()
+        bad = np.zeros(self.num_worlds, dtype=bool)
+        try:
+            self.batch.step(nstep=nstep)
+        except mujoco.batch.SimulationError as e:  # those worlds kept their pre-call state
+            bad[np.asarray(e.ids, dtype=int)] = True
+        bad |= self._time_np <= before
+        qpos = self.batch.bind("qpos")
+        qvel = self.batch.bind("qvel")
+        bad |= ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+        self.unstable_count += int(bad.sum())
+        return torch.from_numpy(bad)
+
+    def reset(self, ids: torch.Tensor) -> None:
+        idx = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if idx.size:
+            self.batch.reset(idx, stage=mujoco.mjtStage.mjSTAGE_NONE)
+
+    def forward(self, ids: torch.Tensor | None = None) -> None:
+        if ids is None:
+            self.batch.forward()
+            return
+        idx = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if idx.size:
+            self.batch.forward(idx)
+
+    def get_data(self, world: int) -> mujoco.MjData:
+        """World ``world`` as an MjData with derived fields computed (for rendering)."""
+        data = self.batch.get_data(world)
+        mujoco.mj_forward(self.model, data)
+        return data

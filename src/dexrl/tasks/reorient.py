@@ -1,0 +1,317 @@
+"""In-hand cube reorientation with target-position guidance (SPEC.md §1).
+
+Batched torch functions over every world; the task never steps the simulator. The env reads
+the simulator into a :class:`ReorientState` (index arrays built once here), then calls
+:meth:`ReorientTask.evaluate` (reward terms, terminations, metrics) and
+:meth:`ReorientTask.observe` (observation groups).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import mujoco
+import numpy as np
+import torch
+
+from dexrl.models.hands import PALM, HandSpec
+from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, ReorientSceneConfig
+from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
+
+REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")
+
+
+@dataclass(frozen=True)
+class ReorientConfig:
+    """Task parameters; defaults are SPEC.md §1."""
+
+    w_dist: float = 10.0
+    """Penalty per metre from the target position (SPEC erratum: a penalty); 0 = ablation."""
+    w_rot: float = 1.0
+    """Weight of 1 / (|Δθ| + rot_eps)."""
+    rot_eps: float = 0.1
+    success_bonus: float = 250.0
+    drop_penalty: float = 50.0
+    timeout_penalty: float = 25.0
+    success_tolerance: float = 0.4
+    """rad; below it the target counts as reached."""
+    steps_per_target: int = 160
+    """l_max: control steps allowed per target before a timeout."""
+    max_consecutive_successes: int = 50
+    drop_height: float = 0.1
+    """Drop when the object is this far (m) below its start height."""
+    reset_kappa: float = 0.2
+    """Reset posture q = κ·[q_min + ε(q_max − q_min)]."""
+    start_pos_noise: float = 0.01
+    """U(−a, a) per axis on the start position (m)."""
+    start_height: float = 0.03
+    """Start height of the cube centre above the palm frame (m)."""
+    action_ema: float = 0.3
+    """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing)."""
+    max_episode_steps: int = 8000
+    """Time limit (truncation); 50 × 160 by default, so that only the task ends episodes."""
+    target_position: tuple[float, float, float] | None = None
+    """Override of the DoA rule, in the palm frame (m)."""
+    scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not np.isfinite(v):
+                raise ValueError(f"ReorientConfig.{f.name} must be finite, got {v}")
+        if not 0 < self.action_ema <= 1:
+            raise ValueError(f"action_ema must be in (0, 1], got {self.action_ema}")
+        if self.steps_per_target < 1 or self.max_episode_steps < 1:
+            raise ValueError("steps_per_target and max_episode_steps must be >= 1")
+        if self.w_dist < 0:
+            raise ValueError(
+                f"w_dist is a penalty weight and must be >= 0 (0 disables it), got {self.w_dist}"
+            )
+
+
+def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, float, float]:
+    """SPEC.md §1's three principles, read concretely (palm frame, m).
+
+    transverse x: DoA-weighted centroid of the finger bases, Σ DoA_f·x_f / Σ DoA_f, a palm DoA
+    counted at the palm centre (x = 0) and wrist DoA ignored;
+    longitudinal y: one cube side short of the mean base of the four long fingers (toward the
+    distal edge of the palm); height z: 1.5 cube sides above the palm frame.
+    """
+    num = den = 0.0
+    for finger, doa in hand.doa_per_finger.items():
+        if finger == PALM:
+            num, den = num + 0.0, den + doa
+        elif finger in hand.finger_bases:
+            num += doa * hand.finger_bases[finger][0]
+            den += doa
+    x = num / den if den else 0.0
+    long_fingers = [hand.finger_bases[f][1] for f in hand.finger_bases if f != "thumb"]
+    y = (float(np.mean(long_fingers)) if long_fingers else 0.0) - cube_size
+    z = 1.5 * cube_size
+    return (float(x), float(y), float(z))
+
+
+@dataclass
+class ReorientState:
+    """What the task reads from the simulator, [N, …] float32."""
+
+    joint_pos: torch.Tensor  # [N, J]
+    joint_vel: torch.Tensor  # [N, J]
+    obj_pos: torch.Tensor  # [N, 3]
+    obj_quat: torch.Tensor  # [N, 4]
+    obj_linvel: torch.Tensor  # [N, 3]
+    obj_angvel: torch.Tensor  # [N, 3]
+    tip_pos: torch.Tensor  # [N, F, 3]
+    touch: torch.Tensor  # [N, F]
+
+
+class ReorientTask:
+    """Targets, counters and the maths of the reorientation task for N worlds."""
+
+    name = "reorient"
+
+    def __init__(
+        self,
+        hand: HandSpec,
+        model: mujoco.MjModel,
+        num_envs: int,
+        cfg: ReorientConfig | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.cfg = cfg or ReorientConfig()
+        self.hand = hand
+        self.model = model
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        n2i = mujoco.mj_name2id
+        obj = mujoco.mjtObj
+        jid = [n2i(model, obj.mjOBJ_JOINT, j) for j in hand.joints]
+        self.joint_qadr = torch.as_tensor(model.jnt_qposadr[jid], dtype=torch.long)
+        self.joint_dadr = torch.as_tensor(model.jnt_dofadr[jid], dtype=torch.long)
+        lim = np.array([hand.joint_limits[j] for j in hand.joints], dtype=np.float32)
+        self.joint_lo = torch.as_tensor(lim[:, 0])
+        self.joint_hi = torch.as_tensor(lim[:, 1])
+        fj = n2i(model, obj.mjOBJ_JOINT, OBJECT_JOINT)
+        self.obj_qadr = int(model.jnt_qposadr[fj])
+        self.obj_dadr = int(model.jnt_dofadr[fj])
+        self.tip_sites = torch.as_tensor(
+            [n2i(model, obj.mjOBJ_SITE, s) for s in hand.fingertips.values()], dtype=torch.long
+        )
+        touch = [model.sensor(f"touch_{f}") for f in hand.fingertips]
+        self.touch_adr = torch.as_tensor([s.adr[0] for s in touch], dtype=torch.long)
+        self.target_mocap = int(model.body_mocapid[n2i(model, obj.mjOBJ_BODY, TARGET_BODY)])
+        ctrl = model.actuator_ctrlrange.astype(np.float32)
+        self.ctrl_lo = torch.as_tensor(ctrl[:, 0])
+        self.ctrl_hi = torch.as_tensor(ctrl[:, 1])
+        # the driver joint of each actuator (joint transmission) or -1 (tendon)
+        act_joint = [
+            hand.joints.index(model.joint(int(model.actuator_trnid[a, 0])).name)
+            if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+            else -1
+            for a in range(model.nu)
+        ]
+        self.act_joint = torch.as_tensor(act_joint, dtype=torch.long)
+        self.couplings = [
+            (hand.joints.index(f), hand.joints.index(d), c)
+            for f, d, c in hand.couplings
+            if f in hand.joints and d in hand.joints
+        ]
+        tp = self.cfg.target_position or target_position(hand, self.cfg.scene.cube_size)
+        self.target_pos = torch.tensor(tp, dtype=torch.float32)
+        self.num_actions = model.nu
+        self.num_fingers = len(hand.fingertips)
+        n = num_envs
+        self.target_quat = torch.zeros((n, 4))
+        self.target_quat[:, 0] = 1
+        self.start_z = torch.zeros(n)
+        self.steps_on_target = torch.zeros(n, dtype=torch.long)
+        self.consecutive_successes = torch.zeros(n, dtype=torch.long)
+        self.episode_steps = torch.zeros(n, dtype=torch.long)
+        self.last_action = torch.zeros((n, model.nu))
+        self.ctrl = torch.zeros((n, model.nu))
+
+    # ---------------------------------------------------------------------------- reading
+    def read(self, qpos: torch.Tensor, qvel: torch.Tensor, site_xpos, sensordata) -> ReorientState:
+        """Simulator arrays (float64 views) → ReorientState (float32)."""
+        q = qpos.float()
+        v = qvel.float()
+        o, d = self.obj_qadr, self.obj_dadr
+        return ReorientState(
+            joint_pos=q[:, self.joint_qadr],
+            joint_vel=v[:, self.joint_dadr],
+            obj_pos=q[:, o : o + 3],
+            obj_quat=q[:, o + 3 : o + 7],
+            obj_linvel=v[:, d : d + 3],
+            obj_angvel=v[:, d + 3 : d + 6],
+            tip_pos=site_xpos.float()[:, self.tip_sites],
+            touch=sensordata.float()[:, self.touch_adr],
+        )
+
+    # ---------------------------------------------------------------------------- resets
+    def sample_reset(self, ids: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        """Initial state of rows ``ids``: hand posture, cube pose, target; counters cleared.
+
+        Returns the hand joint positions [n, J] (followers set from their drivers), the cube's
+        free-joint qpos [n, 7] and the initial ctrl [n, nu].
+        """
+        n = ids.numel()
+        cfg = self.cfg
+        eps = torch.rand((n, self.joint_lo.numel()), generator=generator)
+        q = cfg.reset_kappa * (self.joint_lo + eps * (self.joint_hi - self.joint_lo))
+        for f, d, c in self.couplings:
+            q[:, f] = c * q[:, d]
+        ctrl = torch.where(
+            self.act_joint >= 0, q[:, self.act_joint.clamp(min=0)], 0.5 * (self.ctrl_lo + self.ctrl_hi)
+        )
+        ctrl = torch.clamp(ctrl, self.ctrl_lo, self.ctrl_hi)
+        noise = (torch.rand((n, 3), generator=generator) * 2 - 1) * cfg.start_pos_noise
+        pos = torch.tensor([0.0, 0.0, cfg.start_height]) + noise
+        quat = random_quat(n, generator, dtype=torch.float32)
+        self.target_quat[ids] = random_quat(n, generator, dtype=torch.float32)
+        self.start_z[ids] = pos[:, 2]
+        self.steps_on_target[ids] = 0
+        self.consecutive_successes[ids] = 0
+        self.episode_steps[ids] = 0
+        self.last_action[ids] = 0
+        self.ctrl[ids] = ctrl
+        return {"joint_pos": q, "obj_qpos": torch.cat((pos, quat), -1), "ctrl": ctrl}
+
+    # ---------------------------------------------------------------------------- actions
+    def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
+        """action [N, A] in [−1, 1] → absolute joint targets, EMA-smoothed: ctrl [N, A]."""
+        a = torch.clamp(action, -1.0, 1.0)
+        target = self.ctrl_lo + 0.5 * (a + 1.0) * (self.ctrl_hi - self.ctrl_lo)
+        alpha = self.cfg.action_ema
+        self.ctrl = alpha * target + (1.0 - alpha) * self.ctrl
+        self.last_action = a
+        return self.ctrl
+
+    # ---------------------------------------------------------------------------- maths
+    def reward_terms(self, st: ReorientState) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """Unweighted reward terms [N] each, and the angle to target Δθ [N]."""
+        cfg = self.cfg
+        angle = quat_angle(st.obj_quat, self.target_quat)
+        dist = torch.linalg.vector_norm(st.obj_pos - self.target_pos, dim=-1)
+        success = angle < cfg.success_tolerance
+        dropped = st.obj_pos[:, 2] < self.start_z - cfg.drop_height
+        timeout = (self.steps_on_target + 1 >= cfg.steps_per_target) & ~success
+        terms = {
+            "dist": -dist,
+            "rot": 1.0 / (angle.abs() + cfg.rot_eps),
+            "success": success.float(),
+            "drop": -dropped.float(),
+            "timeout": -(timeout & ~dropped).float(),
+        }
+        return terms, angle
+
+    def weights(self) -> dict[str, float]:
+        c = self.cfg
+        return {
+            "dist": c.w_dist,
+            "rot": c.w_rot,
+            "success": c.success_bonus,
+            "drop": c.drop_penalty,
+            "timeout": c.timeout_penalty,
+        }
+
+    def evaluate(self, st: ReorientState, generator: torch.Generator):
+        """Advance counters; return (weighted terms, terminated, truncated, reason, metrics).
+
+        reason: int8 [N], 0 running, 1 drop, 2 timeout, 3 finished, 4 time limit.
+        On success a new target is drawn and the per-target counter restarts (SPEC.md §1).
+        """
+        cfg = self.cfg
+        terms, angle = self.reward_terms(st)
+        w = self.weights()
+        weighted = {k: w[k] * v for k, v in terms.items()}
+        success = terms["success"] > 0
+        self.steps_on_target += 1
+        self.episode_steps += 1
+        self.consecutive_successes += success.long()
+        hit = success.nonzero().flatten()
+        if hit.numel():
+            self.target_quat[hit] = random_quat(hit.numel(), generator, dtype=torch.float32)
+            self.steps_on_target[hit] = 0
+        dropped = terms["drop"] < 0
+        timeout = terms["timeout"] < 0
+        finished = self.consecutive_successes >= cfg.max_consecutive_successes
+        terminated = dropped | timeout | finished
+        truncated = (self.episode_steps >= cfg.max_episode_steps) & ~terminated
+        reason = torch.zeros(self.num_envs, dtype=torch.int8)
+        reason[truncated] = 4
+        reason[finished] = 3
+        reason[timeout] = 2
+        reason[dropped] = 1
+        metrics = {
+            "angle_to_target": angle,
+            "consecutive_successes": self.consecutive_successes.float(),
+            "dist_to_target": -terms["dist"],
+        }
+        return weighted, terminated, truncated, reason, metrics
+
+    def observe(self, st: ReorientState) -> dict[str, torch.Tensor]:
+        """Observation groups: ``policy`` [N, P] and ``critic`` [N, C] (a superset)."""
+        span = self.joint_hi - self.joint_lo
+        jp = 2.0 * (st.joint_pos - self.joint_lo) / span - 1.0
+        rel_pos = st.obj_pos - self.target_pos
+        rel_quat = quat_mul(st.obj_quat, quat_conj(self.target_quat))
+        tips = (st.tip_pos - st.obj_pos[:, None, :]).flatten(1)
+        policy = torch.cat(
+            (jp, tips, rel_pos, rel_quat, st.obj_quat, self.target_quat, self.last_action), -1
+        )
+        n = st.obj_pos.shape[0]
+        left = 1.0 - self.steps_on_target.float() / self.cfg.steps_per_target
+        critic = torch.cat(
+            (
+                policy,
+                0.1 * st.joint_vel,
+                st.obj_pos,
+                self.target_pos.expand(n, 3),
+                st.obj_linvel,
+                0.1 * st.obj_angvel,
+                torch.tanh(st.touch),
+                left[:, None],
+            ),
+            -1,
+        )
+        return {"policy": policy, "critic": critic}

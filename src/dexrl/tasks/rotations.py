@@ -1,0 +1,57 @@
+"""Batched quaternion maths (MuJoCo's ``wxyz``), torch.
+
+PyTorch has no quaternion module and these are five lines each; MuJoCo's ``mju_*`` act on
+one quaternion at a time, so they cannot serve the batched hot path.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a, b: [..., 4] → a ⊗ b: [..., 4]."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        dim=-1,
+    )
+
+
+def quat_conj(q: torch.Tensor) -> torch.Tensor:
+    """q: [..., 4] → q⁻¹ for unit q: [..., 4]."""
+    return q * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
+
+
+def quat_angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Angle between orientations, a, b: [..., 4] → [...] in [0, π].
+
+    Δθ = 2·arcsin(min(1, ‖vec(a ⊗ b⁻¹)‖)) — SPEC.md §1 with its erratum fixed (min, not max).
+    """
+    vec = quat_mul(a, quat_conj(b))[..., 1:]
+    return 2.0 * torch.asin(torch.clamp(torch.linalg.vector_norm(vec, dim=-1), max=1.0))
+
+
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate v: [..., 3] by unit q: [..., 4] → [..., 3]."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * torch.cross(u, v, dim=-1)
+    return v + w * t + torch.cross(u, t, dim=-1)
+
+
+def random_quat(n: int, generator: torch.Generator, dtype=torch.float64) -> torch.Tensor:
+    """n orientations uniform on SO(3) (Shoemake's method) → [n, 4], w ≥ 0."""
+    u = torch.rand((n, 3), generator=generator, dtype=dtype)
+    r1 = torch.sqrt(1 - u[:, 0])
+    r2 = torch.sqrt(u[:, 0])
+    t1 = 2 * torch.pi * u[:, 1]
+    t2 = 2 * torch.pi * u[:, 2]
+    q = torch.stack((r2 * torch.cos(t2), r1 * torch.sin(t1), r1 * torch.cos(t1), r2 * torch.sin(t2)), -1)
+    return q * torch.where(q[:, :1] < 0, -1.0, 1.0).to(dtype)
