@@ -49,7 +49,7 @@ class ReorientVecEnv(VecEnv):
             raise ValueError(f"device '{device}' is not available with backend 'cpu'; use 'cpu'")
         self.device = torch.device(device)
         self.spec = scenes.reorient_scene(self.hand, self.cfg.scene)
-        self.model = self.spec.compile()
+        self.model = scenes.compile_scene(self.spec)
         self.sim = sim_mod.make(self.model, self.num_envs, backend=backend, nthread=nthread)
         self.task = ReorientTask(self.hand, self.model, self.num_envs, self.cfg, device)
         self.num_actions = self.task.num_actions

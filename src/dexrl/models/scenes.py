@@ -141,3 +141,10 @@ def build_scene(hand: HandSpec, task: str) -> mujoco.MjSpec:
     if task not in TASK_SCENES:
         raise KeyError(f"unknown task '{task}'; valid tasks: {', '.join(TASK_SCENES)}")
     return TASK_SCENES[task](hand)
+
+
+def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile a scene, quiet about the unprefixed attach (see :func:`attach_hand`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return spec.compile()
