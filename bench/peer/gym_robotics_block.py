@@ -10,12 +10,18 @@ Measures HandManipulateBlockRotateXYZ-v1 at its defaults with random actions:
   (c) raw mujoco.mj_step on the env's own model/data, one thread.
 Prints ONE JSON object on the last line of stdout; everything else goes to stderr.
 """
+
 import os
 
 # One thread everywhere (mujoco's mj_step is single-threaded anyway; this just
 # keeps numpy/BLAS from spawning pools). Must be set before numpy is imported.
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-           "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
+for _v in (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+):
     os.environ.setdefault(_v, "1")
 # No rendering is done; skip GL setup entirely so it runs headless.
 os.environ.setdefault("MUJOCO_GL", "disable")
@@ -45,10 +51,12 @@ def _import_stack():
         import gymnasium_robotics
         import mujoco
         import numpy as np
+
         gym.register_envs(gymnasium_robotics)
     if buf.getvalue().strip():
         _log(buf.getvalue().strip())
     from importlib.metadata import version
+
     versions = {
         "gymnasium": version("gymnasium"),
         "gymnasium-robotics": version("gymnasium-robotics"),
@@ -96,8 +104,7 @@ def measure_single(gym, seconds, warmup_s, seed):
             stats["resets"] += 1
         return 1
 
-    steps, wall = _timed_loop(step, seconds, warmup_s,
-                              on_start=lambda: stats.update(resets=0))
+    steps, wall = _timed_loop(step, seconds, warmup_s, on_start=lambda: stats.update(resets=0))
     env.close()
     sps = steps / wall
     return {
@@ -131,8 +138,7 @@ def measure_sync_vector(gym, np, num_envs, seconds, warmup_s, seed):
         st["done"] = np.logical_or(term, trunc)
         return num_envs
 
-    steps, wall = _timed_loop(step, seconds, warmup_s,
-                              on_start=lambda: st.update(reset_calls=0))
+    steps, wall = _timed_loop(step, seconds, warmup_s, on_start=lambda: st.update(reset_calls=0))
     venv.close()
     physics_steps = steps - st["reset_calls"]
     sps = steps / wall
@@ -184,21 +190,28 @@ def measure_raw(gym, mujoco, np, seconds, warmup_s, seed):
         "sim_s_per_wall_s": round(rate * timestep, 2),
         "steps": n,
         "wall_s": round(wall, 3),
-        "nq": int(m.nq), "nv": int(m.nv), "nu": int(m.nu),
+        "nq": int(m.nq),
+        "nv": int(m.nv),
+        "nu": int(m.nu),
     }
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=5.0,
-                   help="wall-clock budget per measurement (default 5)")
-    p.add_argument("--num-envs", type=int, default=8,
-                   help="copies for SyncVectorEnv (default 8)")
-    p.add_argument("--warmup", type=float, default=1.0,
-                   help="warm-up seconds before each timed run (default 1)")
+    p.add_argument(
+        "--seconds", type=float, default=5.0, help="wall-clock budget per measurement (default 5)"
+    )
+    p.add_argument("--num-envs", type=int, default=8, help="copies for SyncVectorEnv (default 8)")
+    p.add_argument(
+        "--warmup",
+        type=float,
+        default=1.0,
+        help="warm-up seconds before each timed run (default 1)",
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--cpu", type=int, default=None,
-                   help="pin the process to this CPU (default: no pinning)")
+    p.add_argument(
+        "--cpu", type=int, default=None, help="pin the process to this CPU (default: no pinning)"
+    )
     a = p.parse_args(argv)
 
     if a.cpu is not None and hasattr(os, "sched_setaffinity"):

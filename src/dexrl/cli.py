@@ -57,7 +57,9 @@ def main(argv: list[str] | None = None) -> int:
         prog="dexrl",
         description="Train, evaluate and compare dexterous-hand policies in MuJoCo.",
     )
-    parser.add_argument("command", choices=["train", "eval", "plot", "play", "export", "models", "bench"])
+    parser.add_argument(
+        "command", choices=["train", "eval", "plot", "play", "export", "models", "bench"]
+    )
     parser.add_argument("rest", nargs=argparse.REMAINDER)
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()

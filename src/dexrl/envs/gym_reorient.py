@@ -57,7 +57,10 @@ def _info(env, extras: dict | None, rows) -> dict[str, Any]:
     info = {k: np.array(v, copy=True) for k, v in info.items()}  # never share memory
     if isinstance(rows, int):  # one world: plain scalars and [3]/[4] vectors
         info = {k: (v[0] if k == "end_reason" else v) for k, v in info.items()}
-        info = {k: (v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else v) for k, v in info.items()}
+        info = {
+            k: (v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else v)
+            for k, v in info.items()
+        }
     return info
 
 

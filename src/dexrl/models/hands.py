@@ -505,7 +505,9 @@ def build_procedural(table: DoATable) -> mujoco.MjSpec:
         base = palm.add_body(name="thumb_base", pos=list(_TH_BASE), quat=list(_TH_QUAT))
         _inertial(base, 0.01, (0, 0, 0), (1.6e-7, 1.6e-7, 1.6e-7))
         _add_joint(base, "THJ5", present)
-        base.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.013, 0, 0], rgba=[0.5, 0.5, 0.55, 1])
+        base.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.013, 0, 0], rgba=[0.5, 0.5, 0.55, 1]
+        )
         prox = base.add_body(name="thumb_proximal")
         _inertial(prox, 0.04, (0, 0, 0.019), (1.36e-5, 1.36e-5, 3.13e-6))
         _add_joint(prox, "THJ4", present)
@@ -513,7 +515,9 @@ def build_procedural(table: DoATable) -> mujoco.MjSpec:
         hub = prox.add_body(name="thumb_hub", pos=[0, 0, 0.038])
         _inertial(hub, 0.005, (0, 0, 0), (1e-6, 1e-6, 3e-7))
         _add_joint(hub, "THJ3", present)
-        hub.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.011, 0, 0], rgba=[0.5, 0.5, 0.55, 1])
+        hub.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.011, 0, 0], rgba=[0.5, 0.5, 0.55, 1]
+        )
         mid = hub.add_body(name="thumb_middle")
         _inertial(mid, 0.02, (0, 0, 0.016), (5.1e-6, 5.1e-6, 1.21e-6))
         _add_joint(mid, "THJ2", present)
@@ -557,7 +561,10 @@ def build_procedural(table: DoATable) -> mujoco.MjSpec:
             biasprm=[0, -JOINTS[driver].kp, 0] + [0] * 7,
             ctrlrange=[lo, hi],
             ctrllimited=True,
-            forcerange=[-JOINTS[driver].force * len(act.joints), JOINTS[driver].force * len(act.joints)],
+            forcerange=[
+                -JOINTS[driver].force * len(act.joints),
+                JOINTS[driver].force * len(act.joints),
+            ],
             forcelimited=True,
         )
         for j, c in zip(act.joints[1:], act.coefs[1:], strict=True):

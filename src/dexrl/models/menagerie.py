@@ -57,7 +57,6 @@ import numpy as np
 from dexrl.models import hands
 
 TIP_SITE = "{finger}_tip"
-_TIP_BAND = 0.002  # m: geom points this close to the farthest one make up the tip
 _FIX = (
     "set MENAGERIE_ROOT to a folder with a MuJoCo Menagerie checkout, "
     "or install mujoco-menagerie with internet access"
@@ -176,15 +175,11 @@ def model_xml(name: str, *, download: bool = True) -> Path:
         folder = Path(robot.path(progress=None))
     except MenagerieNotFoundError:
         raise
-    except (
-        Exception
-    ) as e:  # MenagerieError, DownloadError, OSError: no network, no cache
+    except Exception as e:  # MenagerieError, DownloadError, OSError: no network, no cache
         raise _not_found(name, f"mujoco-menagerie could not provide it ({e})") from e
     xml = folder / model.xml
     if not xml.is_file():
-        raise _not_found(
-            name, f"mujoco-menagerie's copy at {folder} has no {model.xml}"
-        )
+        raise _not_found(name, f"mujoco-menagerie's copy at {folder} has no {model.xml}")
     return xml
 
 
@@ -216,9 +211,7 @@ def _build(xml: Path, sites: Iterable[_Site]) -> mujoco.MjSpec:
         body = spec.body(s.body)
         if body is None:
             raise ValueError(f"{xml}: no body '{s.body}' to hold site '{s.name}'")
-        body.add_site(
-            name=s.name, pos=list(s.pos), quat=list(s.quat), size=[0.004, 0, 0]
-        )
+        body.add_site(name=s.name, pos=list(s.pos), quat=list(s.quat), size=[0.004, 0, 0])
     return spec
 
 
@@ -262,24 +255,18 @@ def _geom_points(model: mujoco.MjModel, g: int) -> np.ndarray:
         adr, n = model.mesh_vertadr[m], model.mesh_vertnum[m]
         return np.asarray(model.mesh_vert[adr : adr + n], dtype=float)
     centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-    signs = np.array(
-        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
-    )
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     return centre + signs * half
 
 
 def _world_points(model: mujoco.MjModel, data: mujoco.MjData, g: int) -> np.ndarray:
-    return (
-        data.geom_xpos[g] + _geom_points(model, g) @ data.geom_xmat[g].reshape(3, 3).T
-    )
+    return data.geom_xpos[g] + _geom_points(model, g) @ data.geom_xmat[g].reshape(3, 3).T
 
 
 def _palm_rotation(m: _Model) -> np.ndarray:
     x = np.asarray(m.palm_x, dtype=float)
     y = np.asarray(m.palm_y, dtype=float)
-    return np.column_stack(
-        [x, y, np.cross(x, y)]
-    )  # columns: palm axes in the body frame
+    return np.column_stack([x, y, np.cross(x, y)])  # columns: palm axes in the body frame
 
 
 def _quat(rot: np.ndarray) -> tuple[float, float, float, float]:
@@ -306,48 +293,57 @@ def _palm_site(m: _Model, model: mujoco.MjModel) -> tuple[_Site, tuple[float, fl
     # the grasping surface: the outermost point along the normal of the geoms in the middle
     # half of the palm's length (ignores blocks at the wrist and at the knuckles)
     length = hi[1] - lo[1]
-    middle = [
-        b for b in boxes if abs(b.mean(axis=0)[1] - centre[1]) <= length / 4
-    ] or boxes
+    middle = [b for b in boxes if abs(b.mean(axis=0)[1] - centre[1]) <= length / 4] or boxes
     surface = max(float(b[:, 2].max()) for b in middle)
     pos_body = rot @ np.array([centre[0], centre[1], surface])
-    site = _Site(
-        m.palm_body, hands.PALM_SITE, tuple(float(v) for v in pos_body), _quat(rot)
-    )
+    site = _Site(m.palm_body, hands.PALM_SITE, tuple(float(v) for v in pos_body), _quat(rot))
     return site, (float(hi[0] - lo[0]), float(length))
 
 
-def _tip_site(
-    model: mujoco.MjModel, data: mujoco.MjData, finger: str, distal_joint: int
-) -> _Site:
-    """A site at the far end of the distal link (the body of ``distal_joint`` and its welded
-    children), measured at q = 0: the centre of the collision-geom points within
-    ``_TIP_BAND`` of the farthest one along the link (joint → geom centroid)."""
+def _ray(model: mujoco.MjModel, data: mujoco.MjData, g: int, pnt, vec) -> float:
+    pnt, vec = np.asarray(pnt, dtype=float), np.asarray(vec, dtype=float)
+    if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+        return mujoco.mj_rayMesh(model, data, g, pnt, vec)
+    return mujoco.mju_rayGeom(
+        data.geom_xpos[g], data.geom_xmat[g], model.geom_size[g], pnt, vec, model.geom_type[g]
+    )
+
+
+def _tip_site(model: mujoco.MjModel, data: mujoco.MjData, finger: str, distal_joint: int) -> _Site:
+    """A site on the far end of the distal link (the body of ``distal_joint`` and its welded
+    children), measured at q = 0.
+
+    The link's direction ``u`` runs from the distal joint to the centroid of its collision-geom
+    points, less its component along the joint axis (a phalanx extends across its flexion
+    axis). The tip lies on the line along ``u`` through the middle of the link's last 5 mm,
+    where that line leaves the geoms (a ray cast back onto them).
+    """
     body = model.jnt_bodyid[distal_joint]
-    link = [body] + [
-        b
-        for b in _subtree(model, body)[1:]
-        if all(model.jnt_bodyid[j] != b for j in range(model.njnt))
-    ]
+    jointed = set(int(b) for b in model.jnt_bodyid)
+    link = [body] + [b for b in _subtree(model, body)[1:] if b not in jointed]
     geoms = _collision_geoms(model, link)
     if not geoms:
         raise ValueError(f"distal link of '{finger}' has no geoms")
-    pts = [_world_points(model, data, g) for g in geoms]
-    owner = np.concatenate(
-        [np.full(len(p), g) for p, g in zip(pts, geoms, strict=True)]
-    )
-    pts = np.concatenate(pts)
-    axis = pts.mean(axis=0) - data.xanchor[distal_joint]
-    axis /= np.linalg.norm(axis)
-    s = (pts - data.xanchor[distal_joint]) @ axis
-    near = s >= s.max() - _TIP_BAND
-    tip = pts[near].mean(axis=0)
+    owner = np.concatenate([np.full(len(_geom_points(model, g)), g) for g in geoms])
+    pts = np.concatenate([_world_points(model, data, g) for g in geoms])
+    anchor, v = data.xanchor[distal_joint], data.xaxis[distal_joint]
+    u = pts.mean(axis=0) - anchor
+    u -= (u @ v) * v
+    u /= np.linalg.norm(u)
+    w = np.cross(u, v)
+    s = (pts - anchor) @ u
+    end = pts[s >= s.max() - 0.005]
+    cv = ((end @ v).min() + (end @ v).max()) / 2 - anchor @ v
+    cw = ((end @ w).min() + (end @ w).max()) / 2 - anchor @ w
+    start = anchor + (s.max() + 0.01) * u + cv * v + cw * w
+    hits = [t for t in (_ray(model, data, g, start, -u) for g in geoms) if t >= 0]
+    tip = start - min(hits) * u if hits else start - 0.01 * u
     holder = int(model.geom_bodyid[owner[np.argmax(s)]])
     local = data.xmat[holder].reshape(3, 3).T @ (tip - data.xpos[holder])
     return _Site(
         _name(model, mujoco.mjtObj.mjOBJ_BODY, holder),
         TIP_SITE.format(finger=finger),
-        tuple(float(v) for v in local),
+        tuple(float(x) for x in local),
     )
 
 
@@ -360,9 +356,7 @@ def load(name: str) -> hands.HandSpec:
     model, data = _compiled(mujoco.MjSpec.from_file(str(xml)))
     J = mujoco.mjtObj.mjOBJ_JOINT
 
-    hinges = [
-        j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
-    ]
+    hinges = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
     joints = tuple(_name(model, J, j) for j in hinges)
     finger_of: dict[int, str] = {}
     for finger, root in m.fingers.items():
@@ -372,8 +366,7 @@ def load(name: str) -> hands.HandSpec:
                 finger_of[j] = finger
     fingers = tuple(f for f in hands.FINGERS if f in m.fingers)
     finger_joints = {
-        f: tuple(_name(model, J, j) for j in hinges if finger_of.get(j) == f)
-        for f in fingers
+        f: tuple(_name(model, J, j) for j in hinges if finger_of.get(j) == f) for f in fingers
     }
     wrist = tuple(_name(model, J, j) for j in hinges if j not in finger_of)
     if wrist:
@@ -396,9 +389,7 @@ def load(name: str) -> hands.HandSpec:
                 if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_JOINT
             ]
             if not members:
-                raise ValueError(
-                    f"{name}: actuator {actuators[-1]} drives a tendon with no joint"
-                )
+                raise ValueError(f"{name}: actuator {actuators[-1]} drives a tendon with no joint")
             driver, c0 = members[0]
             for j, c in members[1:]:
                 couplings.append((_name(model, J, j), _name(model, J, driver), c / c0))

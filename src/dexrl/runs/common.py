@@ -146,4 +146,6 @@ def read_metrics(run_dir: str | os.PathLike[str]) -> list[dict[str, float]]:
     if not p.is_file():
         return []
     with p.open(newline="") as fh:
-        return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(fh)]
+        return [
+            {k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(fh)
+        ]

@@ -17,6 +17,7 @@ import torch
 
 from dexrl.sim.base import Sim
 
+_T0 = 1.0  # start time of every world; an automatic MuJoCo reset sets time to 0
 _STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "act")
 _DERIVED = ("xpos", "xquat", "site_xpos", "site_xmat", "sensordata")
 
@@ -47,18 +48,20 @@ class CpuSim(Sim):
             setattr(self, name, _view(arr))
         self._time_np = self.batch.bind("time")
         self.batch.reset()
+        self._time_np[:] = _T0
         self.unstable_count = 0
 
     def step(self, nstep: int) -> torch.Tensor:
-        # mj_step resets a world whose accelerations blow up (and warns): its time then goes
-        # back instead of forward, which is how such a world is recognised here.
+        # mj_step resets a world whose accelerations blow up (and warns), setting its time to
+        # 0; worlds start at time T0 > 0 (see reset), so such a world's time falls behind.
         before = self._time_np.copy()
         bad = np.zeros(self.num_worlds, dtype=bool)
         try:
             self.batch.step(nstep=nstep)
         except mujoco.batch.SimulationError as e:  # those worlds kept their pre-call state
             bad[np.asarray(e.ids, dtype=int)] = True
-        bad |= self._time_np <= before
+        expected = before + nstep * self.model.opt.timestep
+        bad |= self._time_np < expected - 0.5 * self.model.opt.timestep
         qpos = self.batch.bind("qpos")
         qvel = self.batch.bind("qvel")
         bad |= ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
@@ -69,6 +72,7 @@ class CpuSim(Sim):
         idx = np.asarray(ids, dtype=np.int64).reshape(-1)
         if idx.size:
             self.batch.reset(idx, stage=mujoco.mjtStage.mjSTAGE_NONE)
+            self._time_np[idx] = _T0
 
     def forward(self, ids: torch.Tensor | None = None) -> None:
         if ids is None:

@@ -188,7 +188,9 @@ class ReorientTask:
         )
 
     # ---------------------------------------------------------------------------- resets
-    def sample_reset(self, ids: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+    def sample_reset(
+        self, ids: torch.Tensor, generator: torch.Generator
+    ) -> dict[str, torch.Tensor]:
         """Initial state of rows ``ids``: hand posture, cube pose, target; counters cleared.
 
         Returns the hand joint positions [n, J] (followers set from their drivers), the cube's
@@ -201,7 +203,9 @@ class ReorientTask:
         for f, d, c in self.couplings:
             q[:, f] = c * q[:, d]
         ctrl = torch.where(
-            self.act_joint >= 0, q[:, self.act_joint.clamp(min=0)], 0.5 * (self.ctrl_lo + self.ctrl_hi)
+            self.act_joint >= 0,
+            q[:, self.act_joint.clamp(min=0)],
+            0.5 * (self.ctrl_lo + self.ctrl_hi),
         )
         ctrl = torch.clamp(ctrl, self.ctrl_lo, self.ctrl_hi)
         noise = (torch.rand((n, 3), generator=generator) * 2 - 1) * cfg.start_pos_noise

@@ -53,5 +53,7 @@ def random_quat(n: int, generator: torch.Generator, dtype=torch.float64) -> torc
     r2 = torch.sqrt(u[:, 0])
     t1 = 2 * torch.pi * u[:, 1]
     t2 = 2 * torch.pi * u[:, 2]
-    q = torch.stack((r2 * torch.cos(t2), r1 * torch.sin(t1), r1 * torch.cos(t1), r2 * torch.sin(t2)), -1)
+    q = torch.stack(
+        (r2 * torch.cos(t2), r1 * torch.sin(t1), r1 * torch.cos(t1), r2 * torch.sin(t2)), -1
+    )
     return q * torch.where(q[:, :1] < 0, -1.0, 1.0).to(dtype)

@@ -1,0 +1,141 @@
+import math
+
+import pytest
+import torch
+
+from dexrl.envs.reorient import ReorientVecEnv
+from dexrl.models import hands
+from dexrl.tasks import rotations
+from dexrl.tasks.reorient import ReorientConfig, target_position
+
+
+def _axis_angle(axis, angle):
+    axis = torch.tensor(axis, dtype=torch.float64)
+    axis = axis / axis.norm()
+    return torch.cat([torch.tensor([math.cos(angle / 2)]), math.sin(angle / 2) * axis])
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.1, 0.4, 1.0, 2.5, math.pi])
+def test_quat_angle_known_values(angle):
+    a = _axis_angle([1, 2, 3], 0.7)
+    b = rotations.quat_mul(_axis_angle([0, 0, 1], angle), a)
+    assert rotations.quat_angle(b, a).item() == pytest.approx(angle, abs=1e-6)
+    # q and −q are the same orientation (the erratum's missing absolute value)
+    assert rotations.quat_angle(-b, a).item() == pytest.approx(angle, abs=1e-6)
+
+
+def test_quat_angle_never_exceeds_pi_and_random_quats_are_unit():
+    g = torch.Generator().manual_seed(0)
+    q1, q2 = rotations.random_quat(1000, g), rotations.random_quat(1000, g)
+    assert torch.allclose(q1.norm(dim=-1), torch.ones(1000, dtype=q1.dtype))
+    ang = rotations.quat_angle(q1, q2)
+    assert (ang >= 0).all() and (ang <= math.pi + 1e-9).all()
+    # uniform on SO(3): the mean angle between random orientations is π/2 + 2/π
+    assert ang.mean().item() == pytest.approx(math.pi / 2 + 2 / math.pi, abs=0.05)
+
+
+def test_quat_rotate():
+    q = _axis_angle([0, 0, 1], math.pi / 2)
+    v = rotations.quat_rotate(q, torch.tensor([1.0, 0, 0], dtype=torch.float64))
+    assert torch.allclose(v, torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), atol=1e-9)
+
+
+def test_target_position_rule_by_hand():
+    h = hands.get("shadow-like")
+    b = h.finger_bases
+    # Σ DoA_f x_f / Σ DoA_f with the palm DoA at x = 0
+    x = (
+        5 * b["thumb"][0]
+        + 3 * b["index"][0]
+        + 3 * b["middle"][0]
+        + 3 * b["ring"][0]
+        + 3 * b["little"][0]
+        + 1 * 0.0
+    ) / 18
+    y = (b["index"][1] + b["middle"][1] + b["ring"][1] + b["little"][1]) / 4 - 0.04
+    assert target_position(h) == pytest.approx((x, y, 0.06))
+    # SVH puts 6 of its 9 DoA in thumb, index and middle: further toward the thumb (+x)
+    s = hands.get("svh-like").finger_bases
+    x_svh = (
+        2 * s["thumb"][0] + 2 * s["index"][0] + 2 * s["middle"][0] + s["ring"][0] + s["little"][0]
+    ) / 9
+    assert target_position(hands.get("svh-like"))[0] == pytest.approx(x_svh)
+    assert x_svh > x > 0
+
+
+def _env(**cfg):
+    return ReorientVecEnv(4, "shadow-like", ReorientConfig(**cfg), seed=0, nthread=1)
+
+
+def _state(env, pos, quat):
+    st = env._state()
+    st.obj_pos = torch.tensor(pos, dtype=torch.float32).expand(4, 3).clone()
+    st.obj_quat = torch.tensor(quat, dtype=torch.float32).expand(4, 4).clone()
+    return st
+
+
+def test_reward_terms_by_hand():
+    env = _env()
+    t = env.task
+    t.target_quat[:] = torch.tensor([1.0, 0, 0, 0])
+    tp = t.target_pos
+    q = _axis_angle([1, 0, 0], 1.0).float()
+    st = _state(env, (tp + torch.tensor([0.03, 0.0, 0.04])).tolist(), q.tolist())
+    terms, _ = t.reward_terms(st)
+    w = t.weights()
+    assert w["dist"] * terms["dist"][0].item() == pytest.approx(-10 * 0.05, rel=1e-5)
+    assert terms["rot"][0].item() == pytest.approx(1 / (1.0 + 0.1), rel=1e-5)
+    assert terms["success"][0].item() == 0
+    # within 0.4 rad: success (+250), and reaching it draws a new target
+    q = _axis_angle([0, 1, 0], 0.3).float()
+    st = _state(env, tp.tolist(), q.tolist())
+    t.steps_on_target[:] = 10
+    weighted, term, trunc, reason, metrics = t.evaluate(st, env.generator)
+    assert weighted["success"][0].item() == 250.0
+    assert weighted["rot"][0].item() == pytest.approx(1 / 0.4, rel=1e-4)
+    assert (t.steps_on_target == 0).all() and (t.consecutive_successes == 1).all()
+    assert not torch.allclose(t.target_quat[0], torch.tensor([1.0, 0, 0, 0]))
+    assert not term.any()
+
+
+def test_drop_and_timeout_terminate_with_penalties():
+    env = _env()
+    t = env.task
+    t.target_quat[:] = torch.tensor([0.0, 1.0, 0, 0])  # 180° away: no success
+    low = (t.start_z[0] - 0.11).item()
+    st = _state(env, [0.0, 0.0, low], [1.0, 0, 0, 0])
+    weighted, term, trunc, reason, _ = t.evaluate(st, env.generator)
+    assert term.all() and (reason == 1).all() and weighted["drop"][0].item() == -50.0
+    assert weighted["timeout"][0].item() == 0.0  # a drop is not also a timeout
+    env = _env(steps_per_target=3)
+    t = env.task
+    t.target_quat[:] = torch.tensor([0.0, 1.0, 0, 0])
+    st = _state(env, [0.0, 0.0, 0.03], [1.0, 0, 0, 0])
+    for i in range(3):
+        weighted, term, trunc, reason, _ = t.evaluate(st, env.generator)
+        assert term.all() == (i == 2)
+    assert (reason == 2).all() and weighted["timeout"][0].item() == -25.0
+
+
+def test_w_dist_zero_is_the_ablation():
+    env = _env(w_dist=0.0)
+    st = _state(env, [0.1, 0.1, 0.1], [1.0, 0, 0, 0])
+    weighted, *_ = env.task.evaluate(st, env.generator)
+    assert (weighted["dist"] == 0).all()
+
+
+def test_reset_posture_rule():
+    env = _env()
+    t = env.task
+    q = t.sample_reset(torch.arange(4), torch.Generator().manual_seed(1))["joint_pos"]
+    # q = κ·[q_min + ε(q_max − q_min)] with ε in [0, 1], κ = 0.2 (followers from drivers)
+    lo = 0.2 * torch.minimum(t.joint_lo, t.joint_hi)
+    hi = 0.2 * t.joint_hi
+    assert (q >= lo - 1e-6).all() and (q <= hi + 1e-6).all()
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ValueError, match="w_dist"):
+        ReorientConfig(w_dist=-10)
+    with pytest.raises(ValueError, match="action_ema"):
+        ReorientConfig(action_ema=0)
