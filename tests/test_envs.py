@@ -156,3 +156,12 @@ def test_render_rgb_array():
     env.reset(seed=0)
     img = env.render()
     assert img.shape == (480, 640, 3) and img.std() > 1
+
+
+def test_sim_views_are_zero_copy():
+    env = ReorientVecEnv(2, "shadow-like", seed=0, nthread=1)
+    b = env.sim.batch
+    for name in ("qpos", "qvel", "site_xpos", "xpos", "sensordata"):
+        assert getattr(env.sim, name).data_ptr() == b.bind(name).ctypes.data, name
+    # per-finger contact forces: one touch sensor per fingertip
+    assert env.sim.sensordata.shape == (2, 5)

@@ -14,7 +14,8 @@ def _row(name: str) -> list[str]:
     try:
         h = hands.get(name)
     except FileNotFoundError as e:  # a Menagerie hand whose files are missing
-        return [name, "menagerie", "-", "-", f"unavailable: {str(e).splitlines()[0]}"]
+        why = "set MENAGERIE_ROOT" if "MENAGERIE_ROOT is unset" in str(e) else str(e)[:60]
+        return [name, "menagerie", "-", "-", f"(model not found: {why})"]
     per = ", ".join(f"{f} {n}" for f, n in h.doa_per_finger.items())
     return [name, h.source, str(h.dof), str(h.doa), per]
 

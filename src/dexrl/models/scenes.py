@@ -79,6 +79,8 @@ def add_touch_sensors(scene: mujoco.MjSpec, hand: HandSpec, radius: float = 0.01
 def add_visuals(scene: mujoco.MjSpec, lookat=(0.0, 0.04, 0.02)) -> None:
     scene.visual.global_.offwidth = 640
     scene.visual.global_.offheight = 480
+    scene.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    scene.visual.headlight.diffuse = [0.6, 0.6, 0.6]
     scene.worldbody.add_light(pos=[0, 0, 1.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
     scene.worldbody.add_camera(
         name="side",
