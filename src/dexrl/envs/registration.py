@@ -11,6 +11,8 @@ ENV_IDS = {
         vector_entry_point="dexrl.envs.gym_reorient:ReorientVectorEnv",
         max_episode_steps=None,
     ),
+    # entry points are strings: nothing is imported until an env is made
+    "dexrl/PenSpin-v0": dict(entry_point="dexrl.envs.pen_spin:PenSpinEnv"),
 }
 
 
@@ -18,8 +20,3 @@ def register_envs() -> None:
     for env_id, kw in ENV_IDS.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, **kw)
-    try:
-        from dexrl.envs.pen_spin import register_pen_spin
-    except ImportError:  # pen spinning is optional while it is being built
-        return
-    register_pen_spin()
