@@ -1,0 +1,1 @@
+"""Evaluation protocols, metric tables and plots."""
