@@ -13,7 +13,7 @@ stamp=.venv/.dexrl-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   python -m pip install -q --upgrade pip 2>&1 | grep -v "is ignored" || true
   python -m pip install -q torch==2.13.0 2>&1 | grep -v "is ignored" || true
-  python -m pip install -q -e ".[dev]" 2>&1 | grep -v "is ignored" || true
+  python -m pip install -q -e ".[dev,warp]" 2>&1 | grep -v "is ignored" || true
   python -c "import dexrl, torch, mujoco, rsl_rl, stable_baselines3" 
   touch "$stamp"
 fi

@@ -50,7 +50,9 @@ class ReorientVecEnv(VecEnv):
         self.device = torch.device(device)
         self.spec = scenes.reorient_scene(self.hand, self.cfg.scene)
         self.model = scenes.compile_scene(self.spec)
-        self.sim = sim_mod.make(self.model, self.num_envs, backend=backend, nthread=nthread)
+        self.sim = sim_mod.make(
+            self.model, self.num_envs, backend=backend, nthread=nthread, device=device
+        )
         self.task = ReorientTask(self.hand, self.model, self.num_envs, self.cfg, device)
         self.num_actions = self.task.num_actions
         self.max_episode_length = self.cfg.max_episode_steps
@@ -72,18 +74,20 @@ class ReorientVecEnv(VecEnv):
         init = self.task.sample_reset(ids, self.generator)
         s = self.sim
         s.reset(ids)
-        s.qpos[ids[:, None], self.task.joint_qadr[None, :]] = init["joint_pos"].double()
+        f = s.qpos.dtype  # float64 (cpu) or float32 (warp): index-put does not cast
+        s.qpos[ids[:, None], self.task.joint_qadr[None, :]] = init["joint_pos"].to(f)
         o = self.task.obj_qadr
-        s.qpos[ids, o : o + 7] = init["obj_qpos"].double()
-        s.ctrl[ids] = init["ctrl"].double()
+        s.qpos[ids, o : o + 7] = init["obj_qpos"].to(f)
+        s.ctrl[ids] = init["ctrl"].to(f)
         self._write_target(ids)
         s.forward(ids)
         self.episode_length_buf[ids] = 0
 
     def _write_target(self, ids: torch.Tensor) -> None:
         m = self.task.target_mocap
-        self.sim.mocap_pos[ids, m] = self.task.target_pos.double()
-        self.sim.mocap_quat[ids, m] = self.task.target_quat[ids].double()
+        f = self.sim.mocap_pos.dtype
+        self.sim.mocap_pos[ids, m] = self.task.target_pos.to(f)
+        self.sim.mocap_quat[ids, m] = self.task.target_quat[ids].to(f)
 
     def _state(self):
         s = self.sim
@@ -119,7 +123,7 @@ class ReorientVecEnv(VecEnv):
         """actions [N, A] → (obs TensorDict, reward [N], done [N], extras)."""
         a = self.check_action(actions)
         ctrl = self.task.action_to_ctrl(a)
-        self.sim.ctrl[:] = ctrl.double()
+        self.sim.ctrl[:] = ctrl
         unstable = self.sim.step(self.substeps)
         st = self._state()
         terms, terminated, truncated, reason, metrics = self.task.evaluate(st, self.generator)

@@ -173,8 +173,9 @@ class ReorientTask:
     # ---------------------------------------------------------------------------- reading
     def read(self, qpos: torch.Tensor, qvel: torch.Tensor, site_xpos, sensordata) -> ReorientState:
         """Simulator arrays (float64 views) → ReorientState (float32)."""
-        q = qpos.float()
-        v = qvel.float()
+        # a copy, also when the sim is already float32 (slices below must not alias it)
+        q = qpos.to(torch.float32, copy=True)
+        v = qvel.to(torch.float32, copy=True)
         o, d = self.obj_qadr, self.obj_dadr
         return ReorientState(
             joint_pos=q[:, self.joint_qadr],
