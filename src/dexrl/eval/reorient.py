@@ -1,0 +1,231 @@
+"""The paper's evaluation protocol for reorientation (SPEC.md §1 "Evaluation protocol").
+
+100 episodes for each of seeds 42, 663, 9049; average consecutive successes, average steps per
+episode, episodes ended by drop and by timeout. Episodes run in parallel envs; each env has a
+fixed quota of episodes (its first ones count), so short episodes are not over-sampled. The
+object's position (palm frame) is recorded along the way for the KDE plots.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dexrl.runs.common import atomic_write_text
+
+PAPER_SEEDS = (42, 663, 9049)
+PAPER_EPISODES = 100
+COLUMNS = (
+    "consecutive_successes",
+    "episode_steps",
+    "ended_by_drop",
+    "ended_by_timeout",
+    "ended_by_finished",
+    "ended_by_time_limit",
+)
+
+
+class PolicyActor:
+    """An rsl_rl model as an evaluation policy: deterministic (mean) actions, LSTM reset at ends."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        self.model = model.eval()
+
+    def reset(self, dones: torch.Tensor | None = None) -> None:
+        if dones is None:
+            self.model.reset(None)
+        else:
+            self.model.reset(dones)
+
+    def __call__(self, obs) -> torch.Tensor:
+        return self.model(obs, stochastic_output=False)
+
+
+class RandomActor:
+    """Uniform actions in [−1, 1] (a baseline), seeded."""
+
+    def __init__(self, num_actions: int, seed: int = 0) -> None:
+        self.num_actions = num_actions
+        self.g = torch.Generator().manual_seed(seed)
+
+    def reset(self, dones=None) -> None:
+        pass
+
+    def __call__(self, obs) -> torch.Tensor:
+        n = obs.batch_size[0]
+        return torch.rand((n, self.num_actions), generator=self.g) * 2 - 1
+
+
+class ZeroActor:
+    """All-zero actions: every joint target at mid-range (a baseline)."""
+
+    def __init__(self, num_actions: int) -> None:
+        self.num_actions = num_actions
+
+    def reset(self, dones=None) -> None:
+        pass
+
+    def __call__(self, obs) -> torch.Tensor:
+        return torch.zeros((obs.batch_size[0], self.num_actions))
+
+
+def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
+    """Roll ``actor`` in ``env`` until ``episodes`` episodes ended → per-episode arrays.
+
+    Returns ``consecutive_successes`` [E], ``episode_steps`` [E], ``end_reason`` [E] (int,
+    see ``dexrl.envs.reorient.END_REASONS``) and ``positions`` [P, 3] (object, palm frame).
+    """
+    n = env.num_envs
+    quota = torch.full((n,), episodes // n, dtype=torch.long)
+    quota[: episodes % n] += 1
+    count = torch.zeros(n, dtype=torch.long)
+    cs, steps, reason, pos = [], [], [], []
+    o = env.task.obj_qadr
+    actor.reset(None)
+    obs = env.get_observations()
+    t = 0
+    while (count < quota).any():
+        active = count < quota
+        with torch.inference_mode():
+            a = actor(obs)
+        if t % record_every == 0:
+            pos.append(env.sim.qpos[active, o : o + 3].float().clone())
+        obs, _, done, ex = env.step(a)
+        t += 1
+        ended = (done & active).nonzero().flatten()
+        if ended.numel():
+            cs.append(ex["final_consecutive_successes"][ended])
+            steps.append(ex["final_episode_steps"][ended])
+            reason.append(ex["end_reason"][ended].long())
+            count[ended] += 1
+        with torch.inference_mode():
+            actor.reset(done)
+    return {
+        "consecutive_successes": torch.cat(cs).float().numpy(),
+        "episode_steps": torch.cat(steps).float().numpy(),
+        "end_reason": torch.cat(reason).numpy(),
+        "positions": torch.cat(pos).numpy() if pos else np.zeros((0, 3), np.float32),
+    }
+
+
+def summarise(ep: dict) -> dict:
+    """Per-episode arrays → the protocol's averages and counts."""
+    r = ep["end_reason"]
+    return {
+        "episodes": int(len(r)),
+        "consecutive_successes": float(np.mean(ep["consecutive_successes"])),
+        "episode_steps": float(np.mean(ep["episode_steps"])),
+        "ended_by_drop": int((r == 1).sum()),
+        "ended_by_timeout": int((r == 2).sum()),
+        "ended_by_finished": int((r == 3).sum()),
+        "ended_by_time_limit": int((r == 4).sum()),
+    }
+
+
+def evaluate(
+    make_env: Callable[[int], object],
+    make_actor: Callable[[object, int], object],
+    *,
+    seeds=PAPER_SEEDS,
+    episodes: int = PAPER_EPISODES,
+    progress: bool = True,
+) -> dict:
+    """The protocol: for each seed, ``episodes`` episodes in ``make_env(seed)``.
+
+    ``make_actor(env, seed)`` gives the policy. Returns ``{"seeds": [row…], "all": row,
+    "positions": [P, 3], "target_position": [3]}``.
+    """
+    rows, allep, positions, target = [], [], [], None
+    for s in seeds:
+        torch.manual_seed(s)
+        env = make_env(int(s))
+        target = env.task.target_pos.tolist()
+        ep = run_episodes(env, make_actor(env, int(s)), episodes)
+        env.close()
+        row = {"seed": int(s), **summarise(ep)}
+        rows.append(row)
+        allep.append(ep)
+        positions.append(ep["positions"])
+        if progress:
+            print(
+                f"  seed {s}: {row['episodes']} episodes, consecutive successes "
+                f"{row['consecutive_successes']:.2f}, steps {row['episode_steps']:.1f}, "
+                f"drop {row['ended_by_drop']}, timeout {row['ended_by_timeout']}",
+                flush=True,
+            )
+    merged = {k: np.concatenate([e[k] for e in allep]) for k in allep[0] if k != "positions"}
+    total = {"seed": "all", **summarise(merged)}
+    total["consecutive_successes_std"] = float(np.std([r["consecutive_successes"] for r in rows]))
+    total["episode_steps_std"] = float(np.std([r["episode_steps"] for r in rows]))
+    return {
+        "seeds": rows,
+        "all": total,
+        "positions": np.concatenate(positions),
+        "target_position": target,
+    }
+
+
+def markdown_table(result: dict, title: str = "") -> str:
+    head = "| seed | episodes | consecutive successes | steps / episode | drop | timeout |"
+    lines = [f"### {title}", ""] if title else []
+    lines += [head, "|---|---|---|---|---|---|"]
+    for r in [*result["seeds"], result["all"]]:
+        lines.append(
+            f"| {r['seed']} | {r['episodes']} | {r['consecutive_successes']:.2f} | "
+            f"{r['episode_steps']:.1f} | {r['ended_by_drop']} | {r['ended_by_timeout']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def compare_table(results: dict[str, dict]) -> str:
+    """Table 2 style: metrics as rows, one column per labelled result."""
+    names = list(results)
+    lines = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label in (
+        ("consecutive_successes", "avg. consecutive successes"),
+        ("episode_steps", "avg. steps per episode"),
+        ("ended_by_drop", "episodes ended by drop"),
+        ("ended_by_timeout", "episodes ended by timeout"),
+        ("episodes", "episodes"),
+    ):
+        cells = []
+        for n in names:
+            v = results[n]["all"][key]
+            cells.append(f"{v:.2f}" if isinstance(v, float) else str(v))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_result(out_dir: Path, name: str, result: dict, title: str = "") -> dict[str, Path]:
+    """CSV, Markdown, JSON and positions (``.npz``) of one evaluation under ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["seed", "episodes", *COLUMNS, *_STD])
+    w.writeheader()
+    for r in [*result["seeds"], result["all"]]:
+        w.writerow(r)
+    paths = {
+        "csv": out_dir / f"{name}.csv",
+        "md": out_dir / f"{name}.md",
+        "json": out_dir / f"{name}.json",
+        "positions": out_dir / f"positions_{name}.npz",
+    }
+    atomic_write_text(paths["csv"], buf.getvalue())
+    atomic_write_text(paths["md"], markdown_table(result, title))
+    js = {k: v for k, v in result.items() if k != "positions"}
+    atomic_write_text(paths["json"], json.dumps(js, indent=2))
+    np.savez_compressed(
+        paths["positions"],
+        positions=result["positions"],
+        target_position=np.asarray(result["target_position"]),
+    )
+    return paths
+
+
+_STD = ("consecutive_successes_std", "episode_steps_std")

@@ -1,0 +1,158 @@
+"""PPOConfig → rsl_rl wiring, and the pieces dexrl adds around rsl_rl's PPO maths."""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from dexrl.learners.ppo import PRESETS, PPOConfig, config_from_dict, make_ppo, preset, train_cfg
+
+
+def test_every_field_documented():
+    import ast
+    import inspect
+
+    import dexrl.learners.ppo as mod
+
+    tree = ast.parse(inspect.getsource(mod))
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "PPOConfig")
+    body = cls.body
+    documented = {
+        b.target.id
+        for b, nxt in zip(body, body[1:])
+        if isinstance(b, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+    }
+    assert documented == {f.name for f in fields(PPOConfig)}
+
+
+def test_paper_preset_is_spec():
+    p = preset("paper")
+    assert (p.num_envs, p.num_steps_per_env, p.max_iterations) == (4096, 24, 5000)
+    assert (p.rnn_type, p.rnn_hidden_dim, p.actor_hidden_dims) == ("lstm", 1024, (512,))
+    assert (p.learning_rate, p.clip_param, p.entropy_coef, p.lam, p.gamma) == (
+        3e-4, 0.2, 0.01, 0.95, 0.99,
+    )  # fmt: skip
+    assert p.activation == "relu"
+    with pytest.raises(KeyError, match="valid presets: paper, cpu"):
+        preset("gpu")
+
+
+def test_config_validation_and_roundtrip():
+    with pytest.raises(ValueError, match="rnn_type"):
+        PPOConfig(rnn_type="rnn")
+    with pytest.raises(ValueError, match="num_mini_batches"):
+        PPOConfig(num_envs=4, num_mini_batches=8)
+    import json
+    from dataclasses import asdict
+
+    for p in PRESETS.values():
+        assert config_from_dict(json.loads(json.dumps(asdict(p)))) == p
+
+
+class _FakeEnv:
+    """Just what PPO.construct_algorithm reads: observations, num_envs, num_actions."""
+
+    num_envs, num_actions = 6, 3
+
+    def get_observations(self):
+        return TensorDict(
+            {"policy": torch.randn(6, 5), "critic": torch.randn(6, 9)}, batch_size=[6]
+        )
+
+
+def test_asymmetric_lstm_actor_critic():
+    cfg = replace(
+        preset("cpu"), num_envs=6, rnn_hidden_dim=12, actor_hidden_dims=(8,),
+        critic_hidden_dims=(10,), num_mini_batches=2, num_steps_per_env=4,
+    )  # fmt: skip
+    tc = train_cfg(cfg)
+    assert tc["obs_groups"] == {"actor": ["policy"], "critic": ["critic"]}
+    assert tc["actor"]["class_name"] == "RNNModel" and tc["actor"]["rnn_type"] == "lstm"
+    alg = make_ppo(_FakeEnv(), cfg)
+    assert alg.actor.is_recurrent and not alg.critic.is_recurrent
+    assert alg.actor.obs_dim == 5 and alg.critic.obs_dim == 9
+    assert alg.actor.rnn.rnn.hidden_size == 12
+    crit = make_ppo(_FakeEnv(), replace(cfg, critic_rnn=True))
+    assert crit.critic.is_recurrent and crit.critic.obs_dim == 9
+
+
+def test_timeouts_bootstrap_and_gae():
+    """rsl_rl's GAE on dexrl's extras: a truncated step is bootstrapped, a terminal one not."""
+    cfg = replace(
+        preset("cpu"), num_envs=2, num_steps_per_env=3, rnn_hidden_dim=4,
+        actor_hidden_dims=(4,), critic_hidden_dims=(4,), num_mini_batches=1,
+        obs_normalization=False,
+    )  # fmt: skip
+
+    class Env(_FakeEnv):
+        num_envs, num_actions = 2, 3
+
+        def get_observations(self):
+            return TensorDict(
+                {"policy": torch.zeros(2, 5), "critic": torch.zeros(2, 9)}, batch_size=[2]
+            )
+
+    env = Env()
+    alg = make_ppo(env, cfg)
+    torch.nn.init.zeros_(alg.critic.mlp[-1].weight)
+    torch.nn.init.constant_(alg.critic.mlp[-1].bias, 2.0)  # V ≡ 2
+    obs = env.get_observations()
+    r = torch.tensor([1.0, 1.0])
+    dones = [torch.tensor([False, False]), torch.tensor([True, True]), torch.tensor([False, False])]
+    touts = [
+        torch.tensor([False, False]),
+        torch.tensor([True, False]),
+        torch.tensor([False, False]),
+    ]
+    with torch.inference_mode():
+        for d, t in zip(dones, touts):
+            alg.act(obs)
+            alg.process_env_step(obs, r, d, {"time_outs": t})
+        alg.compute_returns(obs)
+    g, lam, v = cfg.gamma, cfg.lam, 2.0
+    ret = alg.storage.returns[:, :, 0]
+    # env 0 step 1: truncated → reward bootstrapped: r + γV, then no next-state term
+    # env 1 step 1: terminated → r only
+    a2 = 1 + g * v - v  # last step bootstraps from the final value
+    a1 = np.array([1 + g * v - v, 1 - v])
+    a0 = 1 + g * v - v + g * lam * a1
+    expected = torch.tensor(np.array([a0 + v, a1 + v, [a2 + v, a2 + v]]), dtype=torch.float32)
+    assert torch.allclose(ret, expected, atol=1e-5)
+
+
+def test_eval_quota_is_unbiased():
+    """Each env contributes its first episodes only, so short episodes are not over-counted."""
+    from dexrl.eval.reorient import run_episodes, summarise
+
+    class Env:
+        num_envs, num_actions = 2, 1
+
+        def __init__(self):
+            self.t = 0
+            self.task = type("T", (), {"obj_qadr": 0})()
+            self.sim = type("S", (), {"qpos": torch.zeros(2, 7, dtype=torch.float64)})()
+
+        def get_observations(self):
+            return TensorDict({}, batch_size=[2])
+
+        def step(self, a):
+            self.t += 1
+            # env 0 ends every step (1-step episodes), env 1 every 5 steps
+            done = torch.tensor([True, self.t % 5 == 0])
+            ex = {
+                "final_consecutive_successes": torch.tensor([0.0, 3.0]),
+                "final_episode_steps": torch.tensor([1, 5]),
+                "end_reason": torch.tensor([1, 2], dtype=torch.int8),
+            }
+            return TensorDict({}, batch_size=[2]), torch.zeros(2), done, ex
+
+    from dexrl.eval.reorient import ZeroActor
+
+    ep = run_episodes(Env(), ZeroActor(1), 4)
+    s = summarise(ep)
+    assert s["episodes"] == 4 and s["ended_by_drop"] == 2 and s["ended_by_timeout"] == 2
+    assert s["consecutive_successes"] == 1.5 and s["episode_steps"] == 3.0
