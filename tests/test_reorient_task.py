@@ -139,3 +139,19 @@ def test_bad_config_is_refused():
         ReorientConfig(w_dist=-10)
     with pytest.raises(ValueError, match="action_ema"):
         ReorientConfig(action_ema=0)
+
+
+def test_target_curriculum_draws_near_targets_and_widens():
+    env = ReorientVecEnv(
+        64, "svh-like", ReorientConfig(target_max_angle=0.8, curriculum_step=0.2), nthread=1
+    )
+    t = env.task
+    g = torch.Generator().manual_seed(0)
+    cur = rotations.random_quat(64, g, dtype=torch.float32)
+    ang = rotations.quat_angle(t.sample_targets(cur, g), cur)
+    assert (ang >= 0.45 - 1e-4).all() and (ang <= 0.8 + 1e-4).all()
+    assert t.update_curriculum(0.1) == pytest.approx(0.8)  # too few reached: unchanged
+    assert t.update_curriculum(0.9) == pytest.approx(1.0)
+    t.target_max_angle = math.pi  # the protocol: uniform on SO(3)
+    ang = rotations.quat_angle(t.sample_targets(cur, g), cur)
+    assert ang.mean().item() == pytest.approx(math.pi / 2 + 2 / math.pi, abs=0.25)

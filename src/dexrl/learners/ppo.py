@@ -27,7 +27,7 @@ class PPOConfig:
     max_iterations: int = 5000
     """Total iterations of a run (a resumed run continues up to this count)."""
     rnn_type: str = "lstm"
-    """Recurrent layer of the actor: "lstm" or "gru"."""
+    """Recurrent layer of the actor: "lstm" or "gru" ("none": a plain MLP actor)."""
     rnn_hidden_dim: int = 1024
     """Hidden units of the actor's recurrent layer."""
     rnn_num_layers: int = 1
@@ -77,8 +77,8 @@ class PPOConfig:
     """Iterations between periodic checkpoints (``latest.pt`` is written every iteration)."""
 
     def __post_init__(self) -> None:
-        if self.rnn_type not in ("lstm", "gru"):
-            raise ValueError(f"rnn_type must be 'lstm' or 'gru', got {self.rnn_type!r}")
+        if self.rnn_type not in ("lstm", "gru", "none"):
+            raise ValueError(f"rnn_type must be 'lstm', 'gru' or 'none', got {self.rnn_type!r}")
         if self.schedule not in ("fixed", "adaptive"):
             raise ValueError(f"schedule must be 'fixed' or 'adaptive', got {self.schedule!r}")
         for name in ("num_envs", "num_steps_per_env", "max_iterations", "rnn_hidden_dim"):
@@ -156,7 +156,11 @@ def train_cfg(cfg: PPOConfig) -> dict:
         "activation": cfg.activation,
         "obs_normalization": cfg.obs_normalization,
     }
-    if cfg.critic_rnn:
+    if cfg.rnn_type == "none":
+        actor["class_name"] = "MLPModel"
+        for k in ("rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
+            actor.pop(k)
+    if cfg.critic_rnn and cfg.rnn_type != "none":
         critic.update(rnn_type=cfg.rnn_type, rnn_hidden_dim=cfg.rnn_hidden_dim, rnn_num_layers=1)
     return {
         "num_steps_per_env": cfg.num_steps_per_env,

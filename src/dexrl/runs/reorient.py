@@ -128,6 +128,22 @@ def apply_sets(ppo: PPOConfig, env: ReorientConfig, sets: list[str]):
     return ppo, env
 
 
+# Task settings per preset. The CPU preset trains with a target curriculum (targets near the
+# cube's orientation first, widened to the whole of SO(3) as they are reached): on a laptop
+# CPU's budget (~10⁶ steps, against the paper's ~3·10⁸) uniform targets give PPO no success
+# to learn from. Evaluation always uses the paper's uniform targets (see evaluate_run).
+ENV_PRESETS = {
+    "paper": ReorientConfig(),
+    "cpu": ReorientConfig(target_max_angle=0.8, curriculum_step=0.1, curriculum_threshold=0.4),
+}
+
+
+def env_preset(name: str) -> ReorientConfig:
+    if name not in ENV_PRESETS:
+        raise KeyError(f"unknown preset '{name}'; valid presets: {', '.join(ENV_PRESETS)}")
+    return ENV_PRESETS[name]
+
+
 def env_config_from_dict(d: dict) -> ReorientConfig:
     from dexrl.models.scenes import ReorientSceneConfig
 
@@ -155,6 +171,7 @@ def save_checkpoint(path: Path, alg, env, meta: dict, iteration: int, env_steps:
         "config_json": json.dumps(meta["config"]),
         **alg.save(),
         "rng": {"torch": torch.get_rng_state(), "env": env.generator.get_state()},
+        "target_max_angle": float(env.task.target_max_angle),
     }
     atomic_torch_save(ck, path)
 
@@ -191,6 +208,8 @@ def _restore(alg, env, ck: dict, rng: bool = True) -> None:
     if rng:
         torch.set_rng_state(ck["rng"]["torch"])
         env.generator.set_state(ck["rng"]["env"])
+    if "target_max_angle" in ck:  # the curriculum goes on where it was
+        env.task.target_max_angle = float(ck["target_max_angle"])
 
 
 def _make_env(hand: str, env_cfg: ReorientConfig, num_envs: int, seed: int, threads: int):
@@ -266,7 +285,7 @@ def _train(args) -> int:
         from dexrl.models import hands
 
         hands.get(args.hand)  # unknown hands refused before any work
-        ppo_cfg, env_cfg = apply_sets(preset(args.preset), ReorientConfig(), args.sets)
+        ppo_cfg, env_cfg = apply_sets(preset(args.preset), env_preset(args.preset), args.sets)
         hand, seed = args.hand, args.seed
         run_dir = new_run_dir(args.run_dir, TASK, args.name)
         meta = write_run_meta(
@@ -278,6 +297,10 @@ def _train(args) -> int:
         )
     torch.manual_seed(seed)
     env = _make_env(hand, env_cfg, ppo_cfg.num_envs, seed, threads)
+    # spread the worlds over the per-target clock, so that they do not all time out together
+    env.task.steps_on_target[:] = torch.randint(
+        0, env_cfg.steps_per_target, (env.num_envs,), generator=env.generator
+    )
     alg = make_ppo(env, ppo_cfg)
     it, env_steps = 0, 0
     if ck is not None:
@@ -316,6 +339,7 @@ def _train(args) -> int:
             ts = time.time()
             logs: dict[str, list] = {}
             rew_sum = 0.0
+            reached = failed = 0
             with torch.inference_mode():
                 for _ in range(ppo_cfg.num_steps_per_env):
                     actions = alg.act(obs)
@@ -323,6 +347,8 @@ def _train(args) -> int:
                     # PPO sees scaled rewards (PPOConfig.reward_scale); logs stay unscaled
                     alg.process_env_step(obs, rew * ppo_cfg.reward_scale, done, ex)
                     rew_sum += float(rew.mean())
+                    reached += int((ex["reward_terms"]["success"] > 0).sum())
+                    failed += int(((ex["end_reason"] == 1) | (ex["end_reason"] == 2)).sum())
                     ep_ret += rew
                     ids = done.nonzero().flatten()
                     if ids.numel():
@@ -344,6 +370,8 @@ def _train(args) -> int:
             row["learning_rate"] = alg.learning_rate
             row["action_std"] = float(alg.get_policy().output_std.detach().mean())
             row["time_s"] = t_prev + time.time() - t0
+            row["targets_reached"] = reached / max(1, reached + failed)
+            row["target_max_angle"] = env.task.update_curriculum(row["targets_reached"])
             for k, v in logs.items():
                 row[k.strip("/")] = float(np.mean(v))
             metrics.log(row)
@@ -487,7 +515,10 @@ def evaluate_run(
     threads = threads or os.cpu_count() or 1
     torch.set_num_threads(threads)
     meta = read_run_meta(run_dir)
-    env_cfg = env_config_from_dict(meta["config"]["env"])
+    # the paper's protocol: targets uniform on SO(3), whatever curriculum training used
+    env_cfg = replace(
+        env_config_from_dict(meta["config"]["env"]), target_max_angle=math.pi, curriculum_step=0.0
+    )
     ppo_cfg = config_from_dict(meta["config"]["ppo"])
     ck = load_run(run_dir, checkpoint)[3] if policy == "trained" else None
     n = max(1, min(num_envs, episodes))

@@ -8,6 +8,7 @@ the simulator into a :class:`ReorientState` (index arrays built once here), then
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 
 import mujoco
@@ -50,6 +51,14 @@ class ReorientConfig:
     """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing)."""
     max_episode_steps: int = 8000
     """Time limit (truncation); 50 × 160 by default, so that only the task ends episodes."""
+    target_max_angle: float = math.pi
+    """Targets are drawn at most this far (rad) from the object's orientation; π (the default,
+    the paper) draws them uniformly on SO(3). Below π a target is the current orientation turned
+    about a random axis by U(max(tol + 0.05, θ/2), θ): a training curriculum, not the protocol."""
+    curriculum_step: float = 0.0
+    """Added to target_max_angle after each training iteration in which more than
+    curriculum_threshold of the targets were reached (0: no curriculum)."""
+    curriculum_threshold: float = 0.4
     target_position: tuple[float, float, float] | None = None
     """Override of the DoA rule, in the palm frame (m)."""
     scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
@@ -63,6 +72,8 @@ class ReorientConfig:
             raise ValueError(f"action_ema must be in (0, 1], got {self.action_ema}")
         if self.steps_per_target < 1 or self.max_episode_steps < 1:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
+        if not 0 < self.target_max_angle <= math.pi:
+            raise ValueError(f"target_max_angle must be in (0, π], got {self.target_max_angle}")
         if self.w_dist < 0:
             raise ValueError(
                 f"w_dist is a penalty weight and must be >= 0 (0 disables it), got {self.w_dist}"
@@ -158,6 +169,7 @@ class ReorientTask:
         ]
         tp = self.cfg.target_position or target_position(hand, self.cfg.scene.cube_size)
         self.target_pos = torch.tensor(tp, dtype=torch.float32)
+        self.target_max_angle = float(self.cfg.target_max_angle)
         self.num_actions = model.nu
         self.num_fingers = len(hand.fingertips)
         n = num_envs
@@ -212,7 +224,7 @@ class ReorientTask:
         noise = (torch.rand((n, 3), generator=generator) * 2 - 1) * cfg.start_pos_noise
         pos = torch.tensor([0.0, 0.0, cfg.start_height]) + noise
         quat = random_quat(n, generator, dtype=torch.float32)
-        self.target_quat[ids] = random_quat(n, generator, dtype=torch.float32)
+        self.target_quat[ids] = self.sample_targets(quat, generator)
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
         self.consecutive_successes[ids] = 0
@@ -220,6 +232,27 @@ class ReorientTask:
         self.last_action[ids] = 0
         self.ctrl[ids] = ctrl
         return {"joint_pos": q, "obj_qpos": torch.cat((pos, quat), -1), "ctrl": ctrl}
+
+    def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """New targets [n, 4] for objects at orientations ``current`` [n, 4] (see
+        ReorientConfig.target_max_angle)."""
+        n = current.shape[0]
+        if self.target_max_angle >= math.pi:
+            return random_quat(n, generator, dtype=torch.float32)
+        hi = self.target_max_angle
+        lo = min(hi, max(self.cfg.success_tolerance + 0.05, hi / 2))
+        angle = lo + (hi - lo) * torch.rand(n, generator=generator)
+        axis = torch.randn((n, 3), generator=generator)
+        axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+        turn = torch.cat((torch.cos(angle / 2)[:, None], torch.sin(angle / 2)[:, None] * axis), -1)
+        return quat_mul(turn, current)
+
+    def update_curriculum(self, reached_fraction: float) -> float:
+        """Widen the target range when enough targets were reached; returns the new angle."""
+        step = self.cfg.curriculum_step
+        if step > 0 and reached_fraction > self.cfg.curriculum_threshold:
+            self.target_max_angle = min(math.pi, self.target_max_angle + step)
+        return self.target_max_angle
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
@@ -275,7 +308,7 @@ class ReorientTask:
         self.consecutive_successes += success.long()
         hit = success.nonzero().flatten()
         if hit.numel():
-            self.target_quat[hit] = random_quat(hit.numel(), generator, dtype=torch.float32)
+            self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
             self.steps_on_target[hit] = 0
         dropped = terms["drop"] < 0
         timeout = terms["timeout"] < 0
