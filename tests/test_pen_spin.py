@@ -179,11 +179,22 @@ def test_info_has_terms(env):
     assert r == pytest.approx(sum(w[n] * info[f"reward/{n}"] for n in task.REWARD_TERMS))
 
 
+def test_start_state_at_rest(env):
+    """The settled start state: a zero action leaves the pen (nearly) where it is."""
+    zero = ev.run_episode(env, ev.zero_policy(7), 0, max_steps=300)
+    assert abs(zero["rotation"]) < 0.1, zero
+
+
 def test_scripted_gait_rotates_more_than_zero(env):
+    """The wave gait turns the pen forward; the phase-timed gait at least moves it."""
     steps = 400
-    gait = ev.run_episode(env, ev.scripted_gait(env.actuators), 0, max_steps=steps)
     zero = ev.run_episode(env, ev.zero_policy(7), 0, max_steps=steps)
-    assert gait["rotation"] > zero["rotation"] + 0.3, (gait, zero)
+    wave = ev.run_episode(env, ev.wave_gait(env.actuators, dt=env.dt), 0, max_steps=steps)
+    assert wave["rotation"] > zero["rotation"] + 0.3, (wave, zero)
+    assert wave["success"] == 1.0 and wave["length"] < steps, wave
+    gait = ev.run_episode(env, ev.scripted_gait(env.actuators), 0, max_steps=steps)
+    # from the settled start the phase-timed gait rolls the pen backwards (see the report)
+    assert abs(gait["rotation"]) > abs(zero["rotation"]) + 0.3, (gait, zero)
 
 
 def test_bad_set_key_refused():
@@ -217,7 +228,7 @@ def test_cli_end_to_end(tmp_path):
     ev_args = ["--episodes", "1", "--seeds", "0", "1", "2", "--max-steps", "20"]
     assert cli.main(["eval", str(run), "--rows", str(run_b), *ev_args]) == 0
     md = (run / "eval.md").read_text()
-    for row in ("scripted gait", "random", "PPO (full)", "PPO (no touch)"):
+    for row in ("scripted gait", "scripted wave gait", "random", "PPO (full)", "PPO (no touch)"):
         assert row in md
     assert "±" in md and (run / "eval.csv").is_file()
     assert cli.main(["plot", str(run), str(run_b), "--max-steps", "30"]) == 0
@@ -228,3 +239,51 @@ def test_cli_end_to_end(tmp_path):
 
     actor = torch.jit.load(str(run / "policy.pt"))
     assert actor(torch.zeros(1, 22 + 4 + 8)).shape == (1, 7)
+
+
+def test_cpu_preset_normalize_saved_and_applied(tmp_path):
+    """``--preset cpu``: VecNormalize statistics saved with each checkpoint, used on load."""
+    from dexrl import cli
+    from dexrl.runs import pen_spin as runs
+
+    root = tmp_path / "runs"
+    args = ["train", "pen-spin", "--preset", "cpu", "--timesteps", "128", "--name", "c"]
+    args += ["--set", "n_steps=64", "--set", "batch_size=32", "--set", "hand=shadow-like"]
+    args += ["--set", "task.max_episode_steps=50", "--run-dir", str(root), "--quiet"]
+    assert cli.main(args) == 0
+    run = root / "pen-spin" / "c"
+    cfg = json.loads((run / "run.json").read_text())["config"]["ppo"]
+    assert cfg["normalize"] and cfg["log_std_init"] == -1.0 and cfg["n_steps"] == 64
+    assert (run / "final.vecnorm.pkl").is_file() and (run / "ckpt_128.vecnorm.pkl").is_file()
+    assert json.loads((run / "run.json").read_text())["config"]["env"]["clock_hz"] == "1.0"
+    env = envs.PenSpinEnv(hand="shadow-like", clock_hz=1.0)  # the cpu preset's clock
+    obs, _ = env.reset(seed=0)
+    norm = runs.load_obs_norm(run)
+    assert not np.allclose(norm(obs), obs)  # real statistics, not the identity
+    model = runs.load_model(run)
+    expect = model.predict(norm(obs), deterministic=True)[0]
+    np.testing.assert_allclose(runs.load_policy(run)(obs, 0), expect)
+    assert cli.main(["export", str(run)]) == 0
+    import torch
+
+    actor = torch.jit.load(str(run / "policy.pt"))
+    got = actor(torch.as_tensor(obs)[None])[0].detach().numpy()
+    np.testing.assert_allclose(got, np.clip(expect, -1, 1), atol=1e-5)
+    # resume picks the statistics up again
+    assert (
+        cli.main(["train", "pen-spin", "--timesteps", "192", "--resume", str(run), "--quiet"]) == 0
+    )
+    assert (run / "ckpt_192.vecnorm.pkl").is_file()
+
+
+def test_clock_observation():
+    """``clock_hz`` > 0 appends episode progress and sin/cos of the rhythm (not in SPEC)."""
+    e = envs.PenSpinEnv(hand="shadow-like", clock_hz=1.0)
+    n = len(e.hand.joints) + 4 + 8
+    assert e.observation_space.shape == (n + 3,)
+    obs, _ = e.reset(seed=0)
+    np.testing.assert_allclose(obs[n:], [0.0, 0.0, 1.0], atol=1e-6)
+    for _ in range(25):  # 25 steps × 0.02 s = 0.5 s: half a period
+        obs, *_ = e.step(np.zeros(7))
+    np.testing.assert_allclose(obs[n:], [25 / 1000, 0.0, -1.0], atol=1e-5)
+    e.close()

@@ -9,7 +9,8 @@ fingertips and at three sites on the pen (start, middle, end) — 8 values — a
 framequat sensors of the pen.
 
 Observation: hand joint positions, pen quaternion (framequat), the 8 touch values as
-log(1 + N) (``touch=False`` drops them: the no-touch baseline). Action: the actuators named in
+log(1 + N) (``touch=False`` drops them: the no-touch baseline); with ``clock_hz`` > 0 also
+a clock (episode progress, sin/cos of a ``clock_hz`` rhythm; not in SPEC.md §4). Action: the actuators named in
 ``actuators`` (default :data:`KEY_ACTUATORS`, the seven key joints of SPEC.md §4) in [−1, 1],
 scaled to their ctrlrange; every other actuator holds :data:`REST` (or 0 clipped to range).
 An episode lasts 1000 steps and ends early on a drop or a success (rotation ≥ π − tol).
@@ -86,6 +87,11 @@ class PenSceneConfig:
     """Physics steps per control step (control at 50 Hz)."""
     touch_radius: float = 0.016
     """Radius of the fingertip touch zones (m)."""
+    settle_time: float = 10.0
+    """Longest time (s) the dropped pen is left to settle into the start state; settling stops
+    earlier once the pen is at rest. (It used to be a fixed 1 s, after which the pen was still
+    rolling: a zero action then rolled it by −1.3 rad over ~6 s and every policy had to fight
+    that creep first.)"""
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,13 @@ class PenSpinEnvConfig:
     """Include the 8 touch values in the observation (False: the no-touch baseline)."""
     init_noise: float = 0.005
     """Uniform noise (m) on the pen's initial position along its axis at reset."""
+    clock_hz: float = 0.0
+    """0 (SPEC.md §4's observation): no clock. > 0: append a clock to the observation, the
+    episode progress step/max_steps (which tells the policy the current reward phase, which
+    the phase bonuses depend on) and sin/cos(2π · clock_hz · t). A deviation from SPEC.md §4
+    used by the ``cpu`` benchmark: without any time input a deterministic policy has no
+    rhythm to drive a finger gait with (the PPO policies only spun the pen with their
+    sampling noise)."""
     scene: PenSceneConfig = field(default_factory=PenSceneConfig)
     task: task.PenSpinConfig = field(default_factory=task.PenSpinConfig)
 
@@ -246,6 +259,7 @@ class PenSpinEnv(gym.Env):
         self._palm_rot = self.data.site_xmat[palm].reshape(3, 3).copy()
         self.dt = cfg.scene.timestep * cfg.scene.substeps
         n_obs = len(self._qpos_adr) + 4 + (len(task.TOUCH_NAMES) if cfg.touch else 0)
+        n_obs += 3 if cfg.clock_hz > 0 else 0
         self.observation_space = spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (len(self.actuators),), np.float32)
         self._renderer: mujoco.Renderer | None = None
@@ -292,6 +306,10 @@ class PenSpinEnv(gym.Env):
         parts = [self.data.qpos[self._qpos_adr], self.pen_quat()]
         if self.cfg.touch:
             parts.append(np.log1p(self.touch_values()))
+        if self.cfg.clock_hz > 0:
+            w = 2 * np.pi * self.cfg.clock_hz * self._step * self.dt
+            progress = self._step / self.cfg.task.max_episode_steps
+            parts.append(np.array([progress, np.sin(w), np.cos(w)]))
         return np.concatenate(parts).astype(np.float32)
 
     # -- the env contract -------------------------------------------------------------------
@@ -301,7 +319,8 @@ class PenSpinEnv(gym.Env):
         The hand first moves to the pose a zero action commands (driven actuators mid-range,
         the others at :data:`REST`) with the pen held clear above it; then the pen is dropped
         across the fingers and left to settle, rolling into the crease between the flexed
-        fingers and the palm. Starting there, a zero action does nothing and a rotation needs
+        fingers and the palm, until it is at rest (``scene.settle_time``). Starting there, a zero
+        action does nothing and a rotation needs
         the fingers to roll the pen (SPEC.md §4 asks for a rotation by the fingers).
         """
         m, d, sc = self.model, self.data, self.cfg.scene
@@ -317,8 +336,14 @@ class PenSpinEnv(gym.Env):
             mujoco.mj_step(m, d)
         d.qpos[qa : qa + 3] = self._palm_pos + self._palm_rot @ np.array([0.0, sc.pen_y, sc.drop_z])
         d.qvel[da : da + 6] = 0
-        for _ in range(int(1.0 / sc.timestep)):
-            mujoco.mj_step(m, d)
+        # settle until the pen is at rest (checked every 0.1 s, twice in a row, after ≥ 1 s)
+        chunk, still = max(1, int(0.1 / sc.timestep)), 0
+        for i in range(max(1, int(sc.settle_time / (chunk * sc.timestep)))):
+            mujoco.mj_step(m, d, nstep=chunk)
+            v = d.qvel[da : da + 6]
+            still = still + 1 if (np.abs(v[:3]).max() < 1e-3 and np.abs(v[3:]).max() < 1e-2) else 0
+            if still >= 2 and (i + 1) * chunk * sc.timestep >= 1.0:
+                break
         d.qvel[:] = 0
         self._start_qpos = d.qpos.copy()
         self._start_ctrl = d.ctrl.copy()

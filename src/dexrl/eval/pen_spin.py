@@ -67,6 +67,12 @@ def scripted_gait(actuators: Sequence[str], max_steps: int = 1000, num_phases: i
     that the fingers flexed so far hold the pen while the next one pushes; the thumb
     opposes (THJ5) and flexes (THJ4) onto the pen in its phase. Actions for other joints
     stay 0 (the zero-action pose).
+
+    It was designed against a start state in which the pen had not finished settling (it
+    still rolled −1.3 rad under a zero action). From the settled start state (see
+    ``PenSpinEnv._settle``) the index's sweep pushes the pen towards the fingertips and the
+    gait rolls it *backwards* (≈ −0.9 rad); no choice of flex/extend sign per finger fixes
+    that. :func:`wave_gait` is the scripted baseline that does turn the pen forwards.
     """
     order = [f for f, _ in task.PHASES]
     fingers = [_finger(a) for a in actuators]
@@ -89,6 +95,29 @@ def scripted_gait(actuators: Sequence[str], max_steps: int = 1000, num_phases: i
     return policy
 
 
+def wave_gait(
+    actuators: Sequence[str], frequency: float = 1.0, dt: float = 0.02, direction: int = -1
+) -> Policy:
+    """An open-loop travelling wave through the fingers: the strongest scripted baseline found.
+
+    Each driven actuator follows ``sin(2π f t + direction · 2π k / 5)``, k its finger's place
+    in SPEC.md §4's phase order (index, thumb, middle, ring, little), over the full action
+    range. Found by a small search (f ∈ {0.5, 1, 2, 4} Hz, both wave directions, amplitude,
+    with or without the thumb) on the settled start state; 1 Hz, direction −1 was the most
+    reliable (success on every evaluation episode). The phase-timed :func:`scripted_gait` is
+    what the issue asks for; this one is reported next to it so that the PPO rows are
+    compared with the best open-loop gait we know, not only with a weak one.
+    """
+    order = [f for f, _ in task.PHASES]
+    k = np.array([order.index(f) if f else 0 for f in map(_finger, actuators)], dtype=np.float64)
+    offset = direction * 2 * np.pi * k / len(order)
+
+    def policy(obs: np.ndarray, step: int) -> np.ndarray:
+        return np.sin(2 * np.pi * frequency * step * dt + offset).astype(np.float32)
+
+    return policy
+
+
 def random_policy(action_dim: int, seed: int = 0) -> Policy:
     """Uniform random actions in [−1, 1]."""
     rng = np.random.default_rng(seed)
@@ -100,9 +129,16 @@ def zero_policy(action_dim: int) -> Policy:
     return lambda obs, step: np.zeros(action_dim, dtype=np.float32)
 
 
-def sb3_policy(model, deterministic: bool = True) -> Policy:
-    """A Stable-Baselines3 model: its mean action, or (``deterministic=False``) sampled ones."""
-    return lambda obs, step: model.predict(obs, deterministic=deterministic)[0]
+def sb3_policy(
+    model, deterministic: bool = True, obs_norm: Callable[[np.ndarray], np.ndarray] | None = None
+) -> Policy:
+    """A Stable-Baselines3 model: its mean action, or (``deterministic=False``) sampled ones.
+
+    ``obs_norm`` scales each observation first (the VecNormalize statistics of a run trained
+    with ``normalize``; see :func:`dexrl.runs.pen_spin.load_obs_norm`).
+    """
+    norm = obs_norm or (lambda obs: obs)
+    return lambda obs, step: model.predict(norm(obs), deterministic=deterministic)[0]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -3,7 +3,11 @@
 A run folder (runs/common.py conventions) holds ``run.json`` (task ``pen-spin``, the variant,
 the resolved PPO and env settings, seed), ``metrics.csv`` (one row per PPO update: reward,
 KL, entropy, value loss, ...), TensorBoard event files under ``tb/``, and checkpoints
-``ckpt_<steps>.zip`` plus ``final.zip``, all written atomically.
+``ckpt_<steps>.zip`` plus ``final.zip``, all written atomically. With ``normalize`` (the
+``cpu`` preset) the VecNormalize statistics are saved next to every checkpoint
+(``ckpt_<steps>.vecnorm.pkl``, ``final.vecnorm.pkl``) and applied whenever the policy is
+loaded (eval, plot, play, export), so that a policy always sees observations scaled as in
+training.
 """
 
 from __future__ import annotations
@@ -57,6 +61,46 @@ class PPOConfig:
     """Gradient clip (SB3 default)."""
     checkpoint_every: int = 50_000
     """Save a checkpoint every this many timesteps."""
+    log_std_init: float = 0.0
+    """Initial log std of the Gaussian policy (SB3's default 0: std 1, as wide as the action
+    range; SPEC.md §4 does not say)."""
+    use_sde: bool = False
+    """Generalised state-dependent exploration (SB3 ``use_sde``); off in SPEC.md §4. The
+    exploration noise is then a linear function of the policy's features with weights drawn
+    every ``sde_sample_freq`` steps, not white noise drawn afresh every step."""
+    sde_sample_freq: int = -1
+    """With ``use_sde``: redraw the noise weights every this many steps (−1: once a rollout)."""
+    normalize: bool = False
+    """Wrap the env in VecNormalize (running observation and return normalisation); its
+    statistics are saved with every checkpoint. Off in SPEC.md §4."""
+
+
+PRESETS: dict[str, PPOConfig] = {
+    "paper": PPOConfig(),
+    # Deviations from SPEC.md §4 for this 2-core CPU (measured with 100k-step PPO runs of
+    # the full variant, seed 0, evaluated on 3 seeds × 3 episodes with mean actions):
+    # - n_steps 2048 / batch 512: ~580 env steps/s here, so n_steps 8192 would give only 24
+    #   PPO updates in the 200k steps (~6 min) a variant gets, 2048 gives 97;
+    # - log_std_init −1 (std 0.37 instead of 1): with std 1 the sampled actions are close to
+    #   uniform noise over the whole range, the noise itself spins the pen, and PPO learned a
+    #   mean action that does nothing on its own (deterministic evaluation ≈ zero action);
+    # - normalize: VecNormalize on observations and returns (per-step rewards span 0.1 to
+    #   −60: the reverse-motion penalty of noisy actions dominates the value targets);
+    # - and the env's clock observation (PRESET_ENV below).
+    # Tried and dropped (100k steps, deterministic evaluation): log_std_init −2 (too little
+    # exploration: never spins), ent_coef 0 and gSDE with log_std_init −2 (both: the mean
+    # action still does nothing, only the noise spins the pen).
+    "cpu": PPOConfig(n_steps=2048, batch_size=512, log_std_init=-1.0, normalize=True),
+}
+"""``paper``: SPEC.md §4 exactly; ``cpu``: the settings this CPU's benchmark uses."""
+
+PRESET_ENV: dict[str, dict[str, str]] = {
+    "paper": {},
+    # the clock (PenSpinEnvConfig.clock_hz): without it the deterministic policy reached
+    # 1.35 rad / 17 % success (100k steps), with it 1.96 rad / 56 % (same budget and seed)
+    "cpu": {"clock_hz": "1.0"},
+}
+"""Env settings a preset adds (``--set`` overrides them)."""
 
 
 def _coerce(old: Any, value: str) -> Any:
@@ -67,13 +111,13 @@ def _coerce(old: Any, value: str) -> Any:
     return type(old)(value)
 
 
-def parse_sets(items: list[str]) -> tuple[PPOConfig, dict[str, str]]:
+def parse_sets(items: list[str], base: PPOConfig | None = None) -> tuple[PPOConfig, dict[str, str]]:
     """``key=value`` items → (PPO config, env overrides); unknown keys refused, valid listed.
 
     PPO keys are the PPOConfig fields; env keys are ``hand``, ``actuators`` (comma list),
     ``init_noise``, ``scene.*``, ``task.*`` and ``task.weights.<term>``.
     """
-    ppo = PPOConfig()
+    ppo = base or PPOConfig()
     env_over: dict[str, str] = {}
     ppo_keys = {f.name for f in fields(PPOConfig)}
     env_keys = set(envs.config_fields(envs.PenSpinEnvConfig())) - {"touch", "task.sparse"}
@@ -114,15 +158,33 @@ def make_env(variant: str, env_over: dict[str, Any], render_mode: str | None = N
 
 
 def atomic_save(model, path: Path) -> None:
-    """``model.save`` through a temporary file and ``os.replace`` (a kill never leaves half)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
+    """``model.save`` through a temporary file and ``os.replace`` (a kill never leaves half).
+
+    When the model's env is a VecNormalize, its statistics go to ``<stem>.vecnorm.pkl``
+    (written first, so a checkpoint never exists without its statistics).
+    """
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = model.get_env()
+    if isinstance(venv, VecNormalize):
+        _atomic(venv.save, vecnorm_path(path), ".pkl")
+    _atomic(model.save, path, ".zip")
+
+
+def _atomic(save, path: Path, suffix: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
     os.close(fd)
     try:
-        model.save(tmp)
+        save(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def vecnorm_path(ckpt: Path) -> Path:
+    """The VecNormalize statistics saved with a checkpoint ``x.zip``: ``x.vecnorm.pkl``."""
+    return ckpt.with_name(f"{ckpt.stem}.vecnorm.pkl")
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
@@ -189,6 +251,10 @@ def train_main(argv: list[str]) -> int:
     p.add_argument("--variant", choices=VARIANTS, default="full")
     p.add_argument("--timesteps", type=int, default=200_000, help="total timesteps (SPEC ≥ 200k)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--preset", choices=sorted(PRESETS), default="paper",
+        help="PPO settings: paper (SPEC.md §4) or cpu (this machine; see PRESETS)",
+    )  # fmt: skip
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--resume", default=None, metavar="RUN", help="continue a run folder")
     p.add_argument("--run-dir", default="runs", metavar="ROOT")
@@ -202,7 +268,7 @@ def train_main(argv: list[str]) -> int:
 
     # one env, a small MLP: extra torch threads only contend with the physics (2-core machine)
     torch.set_num_threads(ppo_threads())
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     if a.resume:
         run_dir = Path(a.resume)
@@ -212,6 +278,7 @@ def train_main(argv: list[str]) -> int:
         variant = meta["variant"]
         cfg = meta["config"]
         ppo = PPOConfig(**{k: tuple(v) if k == "net_arch" else v for k, v in cfg["ppo"].items()})
+        # the preset is recorded in the resolved settings; --preset is ignored on resume
         env_over = cfg["env"]
         seed = meta["seed"]
         if a.set:
@@ -220,7 +287,8 @@ def train_main(argv: list[str]) -> int:
             env_over.update(env2)
     else:
         variant, seed = a.variant, a.seed
-        ppo, env_over = parse_sets(a.set)
+        ppo, env_over = parse_sets(a.set, PRESETS[a.preset])
+        env_over = {**PRESET_ENV[a.preset], **env_over}
         envs.PenSpinEnv(**variant_kwargs(variant), **env_over).close()  # fail fast on bad names
         run_dir = common.new_run_dir(a.run_dir, TASK, a.name)
         cfg = {"ppo": asdict(ppo), "env": env_over}
@@ -232,6 +300,11 @@ def train_main(argv: list[str]) -> int:
     )
     metrics = common.MetricsCSV(run_dir / common.METRICS)
     ckpt = latest_checkpoint(run_dir) if a.resume else None
+    if ppo.normalize:
+        if ckpt is not None and vecnorm_path(ckpt).is_file():
+            venv = VecNormalize.load(str(vecnorm_path(ckpt)), venv)
+        else:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=ppo.gamma)
     if ckpt is not None:
         model = PPO.load(ckpt, env=venv, tensorboard_log=str(run_dir / "tb"))
         metrics.truncate_after("timesteps", model.num_timesteps)
@@ -253,7 +326,9 @@ def train_main(argv: list[str]) -> int:
             ent_coef=ppo.ent_coef,
             vf_coef=ppo.vf_coef,
             max_grad_norm=ppo.max_grad_norm,
-            policy_kwargs={"net_arch": list(ppo.net_arch)},
+            use_sde=ppo.use_sde,
+            sde_sample_freq=ppo.sde_sample_freq,
+            policy_kwargs={"net_arch": list(ppo.net_arch), "log_std_init": ppo.log_std_init},
             tensorboard_log=str(run_dir / "tb"),
             seed=seed,
             verbose=0 if a.quiet else 1,
@@ -301,15 +376,45 @@ def _run_env_factory(run_dir: Path):
     return variant, env_over, lambda: envs.PenSpinEnv(**variant_kwargs(variant), **env_over)
 
 
-def load_model(run_dir: Path):
-    from stable_baselines3 import PPO
-
+def _model_path(run_dir: Path) -> Path:
     path = run_dir / "final.zip"
     if not path.is_file():
         path = latest_checkpoint(run_dir)
     if path is None:
         raise SystemExit(f"'{run_dir}' has no final.zip or checkpoint")
-    return PPO.load(path, device="cpu")
+    return path
+
+
+def load_model(run_dir: Path):
+    """The run's final (else latest) PPO model. See :func:`load_obs_norm` for its scaling."""
+    from stable_baselines3 import PPO
+
+    return PPO.load(_model_path(run_dir), device="cpu")
+
+
+def load_obs_norm(run_dir: Path):
+    """The observation scaling the run's policy was trained with: obs [O] → obs [O].
+
+    The identity unless the run used ``normalize``; then VecNormalize's frozen statistics,
+    ``clip((obs − mean) / sqrt(var + eps), ±clip_obs)``, saved with the checkpoint.
+    """
+    import pickle
+
+    path = vecnorm_path(_model_path(run_dir))
+    if not path.is_file():
+        if common.read_run_meta(run_dir)["config"]["ppo"].get("normalize"):
+            raise SystemExit(f"'{run_dir}' was trained with normalize but '{path}' is missing")
+        return lambda obs: obs
+    with open(path, "rb") as f:
+        vn = pickle.load(f)
+    rms, eps, clip = vn.obs_rms, vn.epsilon, vn.clip_obs
+    mean, std = rms.mean.astype(np.float32), np.sqrt(rms.var + eps).astype(np.float32)
+    return lambda obs: np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
+
+
+def load_policy(run_dir: Path, deterministic: bool = True) -> ev.Policy:
+    """The run's policy as the evaluation protocol uses it (observation scaling included)."""
+    return ev.sb3_policy(load_model(run_dir), deterministic, load_obs_norm(run_dir))
 
 
 def evaluate_rows(
@@ -318,7 +423,7 @@ def evaluate_rows(
     env_over: dict[str, Any] | None = None,
     deterministic: bool = True,
 ) -> dict[str, dict[str, tuple[float, float]]]:
-    """Scripted and random rows (always) plus one row per named PPO run."""
+    """Scripted (phase-timed and wave), random rows (always) plus one row per named PPO run."""
     env_over = dict(env_over or {})
     base = lambda: envs.PenSpinEnv(**env_over)  # noqa: E731
     results = {
@@ -327,14 +432,15 @@ def evaluate_rows(
             lambda env, s: ev.scripted_gait(env.actuators, env.cfg.task.max_episode_steps),
             cfg,
         ),
+        "scripted wave gait": ev.evaluate(
+            base, lambda env, s: ev.wave_gait(env.actuators, dt=env.dt), cfg
+        ),
         "random": ev.evaluate(base, lambda env, s: ev.random_policy(len(env.actuators), s), cfg),
     }
     for name, run_dir in runs.items():
         _, _, factory = _run_env_factory(run_dir)
-        model = load_model(run_dir)
-        results[name] = ev.evaluate(
-            factory, lambda env, s, m=model: ev.sb3_policy(m, deterministic), cfg
-        )
+        policy = load_policy(run_dir, deterministic)
+        results[name] = ev.evaluate(factory, lambda env, s, pol=policy: pol, cfg)
     return results
 
 
@@ -417,8 +523,7 @@ def plot_main(run_dirs: list[str], argv: list[str]) -> int:
     for r in map(Path, run_dirs):
         _, _, factory = _run_env_factory(r)
         env = factory()
-        model = load_model(r)
-        ep = ev.run_episode(env, ev.sb3_policy(model), a.seed, a.max_steps, record=True)
+        ep = ev.run_episode(env, load_policy(r), a.seed, a.max_steps, record=True)
         env.close()
         fig, ax = plt.subplots(figsize=(8, 3.2))
         t = np.arange(len(ep["touch"])) * env.dt
@@ -464,9 +569,8 @@ def play_main(run_dir: str, argv: list[str]) -> int:
     env = envs.PenSpinEnv(
         render_mode="rgb_array" if a.video else None, **variant_kwargs(variant), **env_over
     )
-    model = load_model(run)
     frames = []
-    policy = ev.sb3_policy(model)
+    policy = load_policy(run)
     if a.video:
         base = policy
 
@@ -486,7 +590,11 @@ def play_main(run_dir: str, argv: list[str]) -> int:
 
 
 def export_main(run_dir: str, argv: list[str]) -> int:
-    """The PPO actor (deterministic mean action) as TorchScript: obs [B, O] → action [B, A]."""
+    """The PPO actor (deterministic mean action) as TorchScript: obs [B, O] → action [B, A].
+
+    A run trained with ``normalize`` gets its frozen observation scaling baked in: the exported
+    actor takes raw observations.
+    """
     p = argparse.ArgumentParser(prog="dexrl export RUN")
     p.add_argument("--out", default=None, help="default RUN/policy.pt")
     a = p.parse_args(argv)
@@ -495,17 +603,31 @@ def export_main(run_dir: str, argv: list[str]) -> int:
     run = Path(run_dir)
     model = load_model(run)
     policy = model.policy.to("cpu").eval()
+    n_obs = policy.observation_space.shape[0]
+    load_obs_norm(run)  # refuses a normalize run whose statistics are missing
+    o_mean, o_std, clip = torch.zeros(n_obs), torch.ones(n_obs), float("inf")
+    vn_path = vecnorm_path(_model_path(run))
+    if vn_path.is_file():
+        import pickle
+
+        with open(vn_path, "rb") as f:
+            vn = pickle.load(f)
+        o_mean = torch.as_tensor(vn.obs_rms.mean, dtype=torch.float32)
+        o_std = torch.as_tensor(np.sqrt(vn.obs_rms.var + vn.epsilon), dtype=torch.float32)
+        clip = float(vn.clip_obs)
 
     class Actor(torch.nn.Module):
         def __init__(self) -> None:
             super().__init__()
             self.extractor = policy.mlp_extractor.policy_net
             self.action_net = policy.action_net
+            self.register_buffer("o_mean", o_mean)
+            self.register_buffer("o_std", o_std)
 
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
-            return torch.clamp(self.action_net(self.extractor(obs)), -1.0, 1.0)
+            x = torch.clamp((obs - self.o_mean) / self.o_std, -clip, clip)
+            return torch.clamp(self.action_net(self.extractor(x)), -1.0, 1.0)
 
-    n_obs = policy.observation_space.shape[0]
     scripted = torch.jit.trace(Actor().eval(), torch.zeros(1, n_obs))
     out = Path(a.out or run / "policy.pt")
     buf = __import__("io").BytesIO()

@@ -58,8 +58,10 @@ class PenSpinConfig:
     """Episode length in control steps (SPEC.md §4)."""
     num_phases: int = 5
     """Time phases the episode is cut into (SPEC.md §4); must equal len(PHASES)."""
-    success_tolerance: float = 0.25
-    """Success when the rotation reaches π − this (rad); 0.25 ⇒ ≈ 2.89 rad (SPEC.md §4)."""
+    success_tolerance: float = 0.24
+    """Success when the rotation reaches π − this (rad); 0.24 ⇒ ≈ 2.902 rad (SPEC.md §4), just
+    above the evaluation's 2.9 rad, so that an episode the env ends as a success always counts
+    as one (with 0.25 ⇒ 2.892 rad an episode could end "successful" and score 0)."""
     success_metric_angle: float = 2.9
     """Rotation (rad) counted as a success by the evaluation protocol (SPEC.md §4)."""
     drop_height: float = -0.04
