@@ -4,7 +4,7 @@ Prints, in one run on this machine:
 - env-steps/s of ``ReorientVecEnv`` (random actions, autoreset) for 64, 256 and 1024 worlds
   with 1 and 2 threads, for ``shadow-like`` and Menagerie ``shadow_hand``;
 - raw ``mujoco.batch`` stepping of the same models and settings (the physical limit here),
-  and the env's overhead over it;
+  and the env's overhead: wall time of the env's steps over the time its physics took;
 - Gymnasium-Robotics ``HandManipulateBlockRotateXYZ-v1`` (single env and SyncVectorEnv) at
   its defaults, measured in its own venv (mujoco 3.3.7; bench/peer/), and the ratio of
   simulated seconds per wall second against it on one thread.
@@ -45,13 +45,26 @@ def measure_env(hand: str, worlds: int, threads: int, seconds: float) -> dict:
     env = ReorientVecEnv(worlds, hand, seed=0, nthread=threads)
     g = torch.Generator().manual_seed(0)
     a = torch.empty((worlds, env.num_actions))
+    physics = [0.0]
+    sim_step = env.sim.step
+
+    def timed_sim_step(nstep):  # the physics inside the env's own steps
+        t = time.perf_counter()
+        out = sim_step(nstep)
+        physics[0] += time.perf_counter() - t
+        return out
+
+    env.sim.step = timed_sim_step
 
     def step():
         env.step(a.uniform_(-1, 1, generator=g))
 
     n, dt = _timed(step, seconds)
     sps = n * worlds / dt
-    # raw physics: the same batch, same substeps, controls written, no task or observations
+    # overhead of the env over the physics of the same trajectory (warm-up step excluded)
+    phys = physics[0] * n / (n + 1)
+    # raw physics: the same batch and substeps, random controls written, no task or
+    # observations (another trajectory, so only a rough check of the overhead figure)
     batch = env.sim.batch
     ctrl = batch.bind("ctrl")
     lo, hi = env.model.actuator_ctrlrange.T
@@ -70,7 +83,7 @@ def measure_env(hand: str, worlds: int, threads: int, seconds: float) -> dict:
         "env_steps_per_s": sps,
         "raw_steps_per_s": raw_sps,
         "raw_mj_step_per_s": raw_sps * env.substeps,
-        "overhead_pct": 100.0 * (raw_sps / sps - 1.0),
+        "overhead_pct": 100.0 * (dt - phys) / phys,
         "sim_s_per_wall_s": sps * env.control_dt,
         "control_dt": env.control_dt,
         "unstable_resets": env.unstable_resets,

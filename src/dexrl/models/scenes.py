@@ -96,8 +96,10 @@ class ReorientSceneConfig:
     cube_density: float = 567.0
     """kg/m³ (0.0363 kg for a 0.04 m cube), SPEC.md §1."""
     control_hz: float = 30.0
-    substeps: int = 16
-    """Physics steps per control step; timestep = 1 / (control_hz * substeps)."""
+    substeps: int = 8
+    """Physics steps per control step; timestep = 1 / (control_hz * substeps) = 4.2 ms at the
+    defaults (MuJoCo Playground's dexterous tasks step at 10 ms; every hand here stays stable
+    at 4.2 ms under random actions, and it halves the cost of a control step against 2 ms)."""
 
 
 def reorient_scene(hand: HandSpec, cfg: ReorientSceneConfig | None = None) -> mujoco.MjSpec:
