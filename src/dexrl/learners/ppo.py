@@ -96,20 +96,21 @@ class PPOConfig:
 PRESETS: dict[str, PPOConfig] = {
     # SPEC.md §1: LSTM 1024 → FC 512, 4096 envs, 24 steps per env per iteration; a GPU's job
     "paper": PPOConfig(),
-    # sized by measurement on a 2-core CPU (~3.9k env-steps/s for shadow-like, idle): few envs,
-    # long rollouts (the update stays small against simulation), a small LSTM, adaptive lr
-    # (rl_games' Shadow-hand values: lr 5e-4, KL 0.016, no entropy bonus, reward scale 0.01)
+    # sized by measurement on a 2-core CPU: 256 envs × 64 steps (the update stays small against
+    # simulation), a small LSTM, the paper's fixed lr 3e-4 (a KL-adaptive lr fell to its floor
+    # of 1e-5 and nothing was learned), no entropy bonus (one made the std grow), reward scale
+    # 0.01; with the target curriculum of the cpu task preset (runs/reorient.py) this learns
+    # above the random and zero-action baselines in 15 minutes (bench/learn_reorient.py)
     "cpu": PPOConfig(
-        num_envs=128,
+        num_envs=256,
         num_steps_per_env=64,
         max_iterations=100000,
         rnn_hidden_dim=128,
         actor_hidden_dims=(256, 128),
         critic_hidden_dims=(256, 128),
         init_std=0.5,
-        learning_rate=5e-4,
-        schedule="adaptive",
-        desired_kl=0.016,
+        learning_rate=3e-4,
+        schedule="fixed",
         num_learning_epochs=5,
         num_mini_batches=4,
         # an entropy bonus made the std grow and no skill appear in short CPU runs; rl_games'
