@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dexrl.tasks.rotations import quat_mul
+
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 PEN_SITES = ("start", "middle", "end")
 TOUCH_NAMES = tuple(f"touch_{f}" for f in FINGERS) + tuple(f"touch_pen_{s}" for s in PEN_SITES)
@@ -100,21 +102,6 @@ def _twist(q: np.ndarray) -> np.ndarray:
     w = q[:, 0] * np.sign(q[:, 0] + (q[:, 0] == 0))  # the same rotation with w ≥ 0
     z = q[:, 3] * np.sign(q[:, 0] + (q[:, 0] == 0))
     return 2.0 * np.arctan2(z, w)
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a, b: [..., 4] → a ⊗ b [..., 4] (wxyz)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        axis=-1,
-    )
 
 
 def axis_rotation_step(q_prev: np.ndarray, q_cur: np.ndarray) -> np.ndarray:

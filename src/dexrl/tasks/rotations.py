@@ -6,21 +6,23 @@ one quaternion at a time, so they cannot serve the batched hot path.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """a, b: [..., 4] → a ⊗ b: [..., 4]."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
+def quat_mul(a, b):
+    """a, b: [..., 4] → a ⊗ b: [..., 4]; torch tensors or numpy arrays (the result is alike)."""
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    stack = np.stack if isinstance(a, np.ndarray) else torch.stack
+    return stack(
         (
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw,
         ),
-        dim=-1,
+        -1,
     )
 
 
