@@ -40,7 +40,10 @@ _VIEWS = (
 
 @pytest.fixture(scope="module")
 def model() -> mujoco.MjModel:
-    return scenes.compile_scene(scenes.reorient_scene(hands.get("svh-like")))
+    # 16 substeps of 2.08 ms: one control step ends before the cube lands on the palm, so the
+    # first comparison below is free of contacts
+    cfg = scenes.ReorientSceneConfig(substeps=SUBSTEPS)
+    return scenes.compile_scene(scenes.reorient_scene(hands.get("svh-like"), cfg))
 
 
 @pytest.fixture()
