@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import pytest
 import torch
@@ -188,3 +189,19 @@ def test_sigterm_saves_checkpoint(tmp_path):
     ck = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
     assert ck["iteration"] >= 4
     assert int(float(_rows(run)[-1]["iteration"])) == ck["iteration"]
+
+
+def test_eval_uses_uniform_targets_whatever_the_training_curriculum(tmp_path):
+    """A cpu-preset run trains on near targets; evaluating it must not inherit them."""
+    from dexrl.runs import reorient as runner
+
+    root = tmp_path / "runs"
+    rc = main(["train", "reorient", "--run-dir", str(root), "--name", "c", "--iterations", "1",
+               "--quiet", "--preset", "cpu", *TINY])  # fmt: skip
+    assert rc == 0
+    run = root / "reorient" / "c"
+    meta, ppo_cfg, env_cfg, ck = runner.load_run(run)
+    assert env_cfg.target_max_angle < 3 and ck["target_max_angle"] < 3  # a curriculum run
+    env = runner._make_env(meta["hand"], runner.ReorientConfig(), 2, 0, 1)
+    runner.policy_for(env, ppo_cfg, ck)
+    assert env.task.target_max_angle == pytest.approx(math.pi)

@@ -208,8 +208,6 @@ def _restore(alg, env, ck: dict, rng: bool = True) -> None:
     if rng:
         torch.set_rng_state(ck["rng"]["torch"])
         env.generator.set_state(ck["rng"]["env"])
-    if "target_max_angle" in ck:  # the curriculum goes on where it was
-        env.task.target_max_angle = float(ck["target_max_angle"])
 
 
 def _make_env(hand: str, env_cfg: ReorientConfig, num_envs: int, seed: int, threads: int):
@@ -271,16 +269,11 @@ def _train(args) -> int:
     torch.set_num_threads(threads)
     ck = None
     if args.resume:
-        run_dir = Path(args.resume)
-        meta = read_run_meta(run_dir)
-        if meta.get("task") != TASK:
-            raise ValueError(f"'{run_dir}' is a run of task '{meta.get('task')}', not '{TASK}'")
         if args.sets:
             raise ValueError("--set cannot change a resumed run; start a new run instead")
+        run_dir = Path(args.resume)
+        meta, ppo_cfg, env_cfg, ck = load_run(run_dir)
         hand, seed = meta["hand"], int(meta["seed"])
-        ppo_cfg = config_from_dict(meta["config"]["ppo"])
-        env_cfg = env_config_from_dict(meta["config"]["env"])
-        ck = load_checkpoint(run_dir / "checkpoints" / "latest.pt", hand=hand)
     else:
         from dexrl.models import hands
 
@@ -305,6 +298,8 @@ def _train(args) -> int:
     it, env_steps = 0, 0
     if ck is not None:
         _restore(alg, env, ck)
+        # the curriculum goes on where it was (training only: evaluation keeps its targets)
+        env.task.target_max_angle = float(ck.get("target_max_angle", env.task.target_max_angle))
         it, env_steps = ck["iteration"], ck["env_steps"]
         env.reset()  # new episodes; the env's generator state was restored just above
     (run_dir / "checkpoints").mkdir(exist_ok=True)
