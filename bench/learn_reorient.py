@@ -34,6 +34,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", default="runs/bench")
     p.add_argument("--name", default=None)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument(
+        "--near",
+        type=float,
+        default=None,
+        metavar="RAD",
+        help="also evaluate on the reduced task of targets at most RAD from the cube",
+    )
     p.add_argument("--skip-train", metavar="RUN", default=None, help="evaluate an existing run")
     a = p.parse_args(argv)
     threads = ["--threads", str(a.threads)] if a.threads else []
@@ -54,12 +61,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench: trained {train_s / 60:.1f} min → {run}")
     rows = read_metrics(run)
     ev = ["--episodes", str(a.episodes), "--seeds", a.seeds, "--num-envs", str(a.num_envs)]
-    res = {}
-    for pol in ("trained", "random", "zero"):
-        rc = dexrl_main(["eval", str(run), *ev, "--policy", pol, *threads])
-        if rc:
-            return rc
-        res[pol] = json.loads((run / "eval" / f"{pol}.json").read_text())["all"]
+    tables = {}
+    for near in [None] + ([a.near] if a.near else []):
+        res = tables.setdefault(near, {})
+        extra = ["--target-max-angle", str(near)] if near else []
+        for pol in ("trained", "random", "zero"):
+            rc = dexrl_main(["eval", str(run), *ev, "--policy", pol, *extra, *threads])
+            if rc:
+                return rc
+            name = f"{pol}_near{near:.2f}" if near else pol
+            res[pol] = json.loads((run / "eval" / f"{name}.json").read_text())["all"]
     steps = rows[-1]["env_steps"] if rows else 0
     # seconds spent in iterations (rollout + update), summed, so resumed runs count right
     prev = [0.0] + [r["env_steps"] for r in rows[:-1]]
@@ -75,16 +86,22 @@ def main(argv: list[str] | None = None) -> int:
         c0 = sum(r["consecutive_successes"] for r in first) / len(first)
         print(f"bench: training consecutive successes {c0:.3f} (first) → "
               f"{rows[-1].get('consecutive_successes', float('nan')):.3f} (last)")  # fmt: skip
-    print("| policy | consecutive successes (± seed std) | steps / episode | drop | timeout |")
-    print("|---|---|---|---|---|")
-    for pol, r in res.items():
-        print(
-            f"| {pol} | {r['consecutive_successes']:.3f} ± {r['consecutive_successes_std']:.3f} | "
-            f"{r['episode_steps']:.1f} | {r['ended_by_drop']} | {r['ended_by_timeout']} |"
-        )
-    best = max(res["random"]["consecutive_successes"], res["zero"]["consecutive_successes"])
-    learned = res["trained"]["consecutive_successes"] > best
-    print(f"bench: trained policy {'ABOVE' if learned else 'NOT above'} both baselines")
+    for near, res in tables.items():
+        what = "paper protocol (uniform SO(3) targets)"
+        if near:
+            what = f"reduced task: targets ≤ {near:.2f} rad from the cube (not the protocol)"
+        print(f"\nbench: {what}")
+        print("| policy | consecutive successes (± seed std) | steps / episode | drop | timeout |")
+        print("|---|---|---|---|---|")
+        for pol, r in res.items():
+            print(
+                f"| {pol} | {r['consecutive_successes']:.3f} ± "
+                f"{r['consecutive_successes_std']:.3f} | {r['episode_steps']:.1f} | "
+                f"{r['ended_by_drop']} | {r['ended_by_timeout']} |"
+            )
+        best = max(res["random"]["consecutive_successes"], res["zero"]["consecutive_successes"])
+        learned = res["trained"]["consecutive_successes"] > best
+        print(f"bench: trained policy {'ABOVE' if learned else 'NOT above'} both baselines")
     return 0
 
 

@@ -205,3 +205,12 @@ def test_eval_uses_uniform_targets_whatever_the_training_curriculum(tmp_path):
     env = runner._make_env(meta["hand"], runner.ReorientConfig(), 2, 0, 1)
     runner.policy_for(env, ppo_cfg, ck)
     assert env.task.target_max_angle == pytest.approx(math.pi)
+
+
+def test_eval_near_targets_option(run, capsys):
+    assert main(["eval", str(run), "--target-max-angle", "5", "--episodes", "1"]) == 2
+    assert "--target-max-angle must be in (0, π]" in capsys.readouterr().err
+    rc = main(["eval", str(run), "--target-max-angle", "0.8", "--episodes", "2", "--seeds", "1",
+               "--num-envs", "2", "--threads", "1"])  # fmt: skip
+    assert rc == 0
+    assert "not the paper's protocol" in (run / "eval" / "trained_near0.80.md").read_text()

@@ -456,11 +456,23 @@ def eval_main(run_dir: str, argv: list[str]) -> int:
     p.add_argument("--checkpoint", default=None, help="checkpoint file (default: latest)")
     p.add_argument("--compare", default=None, metavar="RUN2", help="second run, side by side")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument(
+        "--target-max-angle",
+        type=float,
+        default=math.pi,
+        help="targets at most this far (rad) from the cube; π (default) is the paper's protocol",
+    )
     args = p.parse_args(argv)
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError:
         print(f"dexrl eval: --seeds must be integers, got {args.seeds!r}", file=sys.stderr)
+        return 2
+    if not 0 < args.target_max_angle <= math.pi:
+        print(
+            f"dexrl eval: --target-max-angle must be in (0, π], got {args.target_max_angle}",
+            file=sys.stderr,
+        )
         return 2
     try:
         res = {}
@@ -473,6 +485,7 @@ def eval_main(run_dir: str, argv: list[str]) -> int:
                 args.num_envs,
                 args.threads,
                 args.checkpoint if rd == run_dir else None,
+                args.target_max_angle,
             )
     except CheckpointError as e:
         print(f"dexrl eval: {e}", file=sys.stderr)
@@ -503,16 +516,26 @@ def evaluate_run(
     num_envs=50,
     threads=None,
     checkpoint=None,
+    target_max_angle=math.pi,
 ) -> dict:
-    """Evaluate a run (or a baseline on its hand/config); results written under ``eval/``."""
+    """Evaluate a run (or a baseline on its hand/config); results written under ``eval/``.
+
+    ``target_max_angle`` < π evaluates on near targets (the reduced task of the training
+    curriculum) instead of the paper's uniform SO(3) targets; results are then named
+    ``<policy>_near<angle>``.
+    """
+    if not 0 < target_max_angle <= math.pi:
+        raise ValueError(f"target_max_angle must be in (0, π], got {target_max_angle}")
     from dexrl.eval import reorient as ev
 
     threads = threads or os.cpu_count() or 1
     torch.set_num_threads(threads)
     meta = read_run_meta(run_dir)
-    # the paper's protocol: targets uniform on SO(3), whatever curriculum training used
+    # the paper's protocol (π): targets uniform on SO(3), whatever curriculum training used
     env_cfg = replace(
-        env_config_from_dict(meta["config"]["env"]), target_max_angle=math.pi, curriculum_step=0.0
+        env_config_from_dict(meta["config"]["env"]),
+        target_max_angle=target_max_angle,
+        curriculum_step=0.0,
     )
     ppo_cfg = config_from_dict(meta["config"]["ppo"])
     ck = load_run(run_dir, checkpoint)[3] if policy == "trained" else None
@@ -532,8 +555,12 @@ def evaluate_run(
     result = ev.evaluate(make_env, make_actor, seeds=seeds, episodes=episodes)
     if ck is not None:
         result["iteration"], result["env_steps"] = ck["iteration"], ck["env_steps"]
-    title = f"{meta['hand']}, {policy} policy, w_dist={env_cfg.w_dist}"
-    paths = ev.write_result(Path(run_dir) / "eval", policy, result, title)
+    near = target_max_angle < math.pi
+    name = f"{policy}_near{target_max_angle:.2f}" if near else policy
+    title = f"{meta['hand']}, {policy} policy, w_dist={env_cfg.w_dist}" + (
+        f", near targets (≤ {target_max_angle:.2f} rad; not the paper's protocol)" if near else ""
+    )
+    paths = ev.write_result(Path(run_dir) / "eval", name, result, title)
     print(ev.markdown_table(result, title))
     print(f"dexrl: results in {paths['md']} and {paths['csv']}")
     return result
