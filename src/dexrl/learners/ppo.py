@@ -99,8 +99,9 @@ PRESETS: dict[str, PPOConfig] = {
     # sized by measurement on a 2-core CPU: 256 envs × 64 steps (the update stays small against
     # simulation), a small LSTM, the paper's fixed lr 3e-4 (a KL-adaptive lr fell to its floor
     # of 1e-5 and nothing was learned), no entropy bonus (one made the std grow), reward scale
-    # 0.01; with the target curriculum of the cpu task preset (runs/reorient.py) this learns
-    # above the random and zero-action baselines in 15 minutes (bench/learn_reorient.py)
+    # 0.01. With the target curriculum of the cpu task preset (runs/reorient.py), 15 minutes
+    # (3.5 M steps) did not yet beat a random policy (bench/learn_reorient.py): a start, not a
+    # recipe that learns on a laptop
     "cpu": PPOConfig(
         num_envs=256,
         num_steps_per_env=64,
