@@ -52,8 +52,11 @@ def test_target_position_rule_by_hand():
         + 3 * b["little"][0]
         + 1 * 0.0
     ) / 18
-    y = (b["index"][1] + b["middle"][1] + b["ring"][1] + b["little"][1]) / 4 - 0.04
-    assert target_position(h) == pytest.approx((x, y, 0.06))
+    # over the distal palm: a quarter cube side short of the mean knuckle line, a quarter side
+    # above resting on the palm
+    y = (b["index"][1] + b["middle"][1] + b["ring"][1] + b["little"][1]) / 4 - 0.01
+    assert target_position(h) == pytest.approx((x, y, 0.03))
+    assert 0.02 < y < 0.04
     # SVH puts 6 of its 9 DoA in thumb, index and middle: further toward the thumb (+x)
     s = hands.get("svh-like").finger_bases
     x_svh = (

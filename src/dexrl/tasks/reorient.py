@@ -42,13 +42,28 @@ class ReorientConfig:
     drop_height: float = 0.1
     """Drop when the object is this far (m) below its start height."""
     reset_kappa: float = 0.2
-    """Reset posture q = κ·[q_min + ε(q_max − q_min)]."""
+    """Reset posture q = κ·[q_min + ε(q_max − q_min)] (``reset_posture="flat"``)."""
+    reset_posture: str = "flat"
+    """"flat": the paper's κ rule. "grasp" (a departure from the paper, labelled): the hand
+    starts curled around the cube, each actuator at :func:`grasp_fraction` of its range plus
+    U(−grasp_noise, grasp_noise)·range, so that exploration starts with fingers on the cube."""
+    grasp_flex: float = 0.35
+    """Fraction of the flexion range of the finger joints in the grasp posture."""
+    grasp_noise: float = 0.1
+    """Per-actuator noise on the grasp posture, as a fraction of its range."""
     start_pos_noise: float = 0.01
     """U(−a, a) per axis on the start position (m)."""
-    start_height: float = 0.03
-    """Start height of the cube centre above the palm frame (m)."""
+    start_position: tuple[float, float, float] | None = None
+    """Mean start position of the cube centre in the palm frame (m); None: the target position
+    (the cube starts where the fingers and the thumb hold it, SPEC §1's "above the palm")."""
+    action_mode: str = "absolute"
+    """"absolute" (the paper): actions in [−1, 1] are joint targets over the actuator range,
+    EMA-smoothed. "relative" (a departure, labelled; Hora, LEAP Hand): ctrl ← ctrl +
+    relative_step·a, clipped to the range, so that small actions keep the current grasp."""
+    relative_step: float = 1.0 / 24.0
+    """rad per control step at |a| = 1 (``action_mode="relative"``)."""
     action_ema: float = 0.3
-    """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing)."""
+    """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing); absolute actions only."""
     max_episode_steps: int = 8000
     """Time limit (truncation); 50 × 160 by default, so that only the task ends episodes."""
     target_max_angle: float = math.pi
@@ -74,6 +89,16 @@ class ReorientConfig:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.target_max_angle <= math.pi:
             raise ValueError(f"target_max_angle must be in (0, π], got {self.target_max_angle}")
+        if self.reset_posture not in ("flat", "grasp"):
+            raise ValueError(f"reset_posture must be 'flat' or 'grasp', got {self.reset_posture!r}")
+        if self.action_mode not in ("absolute", "relative"):
+            raise ValueError(
+                f"action_mode must be 'absolute' or 'relative', got {self.action_mode!r}"
+            )
+        if not 0 <= self.grasp_flex <= 1 or not 0 <= self.grasp_noise <= 1:
+            raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
+        if self.relative_step <= 0:
+            raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
         if self.w_dist < 0:
             raise ValueError(
                 f"w_dist is a penalty weight and must be >= 0 (0 disables it), got {self.w_dist}"
@@ -81,12 +106,17 @@ class ReorientConfig:
 
 
 def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, float, float]:
-    """SPEC.md §1's three principles, read concretely (palm frame, m).
+    """SPEC §1's three principles, read concretely (palm frame, m).
 
     transverse x: DoA-weighted centroid of the finger bases, Σ DoA_f·x_f / Σ DoA_f, a palm DoA
     counted at the palm centre (x = 0) and wrist DoA ignored;
-    longitudinal y: one cube side short of the mean base of the four long fingers (toward the
-    distal edge of the palm); height z: 1.5 cube sides above the palm frame.
+    longitudinal y: over the distal palm, the cube's distal face a quarter side past the mean
+    knuckle line of the four long fingers (y = knuckles − cube/4, 0.034 m on the Shadow
+    geometry), where the curled fingers and the opposed thumb reach it together; the former
+    reading, one side short of the knuckles, put it at the palm centre (y ≈ 0.004 m) where no
+    finger touches it under random actions;
+    height z: a quarter side above resting on the palm (0.75·cube = 0.03 m), inside the grasp.
+    See docs/tasks/reorient.md (measured contacts per hand).
     """
     num = den = 0.0
     for finger, doa in hand.doa_per_finger.items():
@@ -97,9 +127,22 @@ def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, flo
             den += doa
     x = num / den if den else 0.0
     long_fingers = [hand.finger_bases[f][1] for f in hand.finger_bases if f != "thumb"]
-    y = (float(np.mean(long_fingers)) if long_fingers else 0.0) - cube_size
-    z = 1.5 * cube_size
+    y = (float(np.mean(long_fingers)) if long_fingers else 0.0) - 0.25 * cube_size
+    z = 0.75 * cube_size
     return (float(x), float(y), float(z))
+
+
+def grasp_fraction(actuator: str) -> float | None:
+    """Where an actuator sits in the grasp posture, as a fraction of its range: spread
+    (J4, LFJ5) centred, thumb rotated towards the fingers and opposed; None for flexion joints
+    (``ReorientConfig.grasp_flex``). Names are Shadow's (a leading ``A_`` / ``rh_A_`` ignored)."""
+    j = actuator.split("A_")[-1].upper()
+    fixed = {"THJ5": 0.75, "THJ4": 0.9, "THJ3": 0.5, "THJ2": 0.5, "THJ1": 0.5, "LFJ5": 0.3}
+    if j in fixed:
+        return fixed[j]
+    if j.endswith("J4") or j.endswith("J0"):
+        return 0.5
+    return None
 
 
 @dataclass
@@ -169,6 +212,11 @@ class ReorientTask:
         ]
         tp = self.cfg.target_position or target_position(hand, self.cfg.scene.cube_size)
         self.target_pos = torch.tensor(tp, dtype=torch.float32)
+        sp = self.cfg.start_position or tp
+        self.start_pos = torch.tensor(sp, dtype=torch.float32)
+        frac = [grasp_fraction(model.actuator(a).name) for a in range(model.nu)]
+        frac = [self.cfg.grasp_flex if f is None else f for f in frac]
+        self.grasp_ctrl = self.ctrl_lo + torch.tensor(frac) * (self.ctrl_hi - self.ctrl_lo)
         self.target_max_angle = float(self.cfg.target_max_angle)
         self.num_actions = model.nu
         self.num_fingers = len(hand.fingertips)
@@ -211,18 +259,32 @@ class ReorientTask:
         """
         n = ids.numel()
         cfg = self.cfg
-        eps = torch.rand((n, self.joint_lo.numel()), generator=generator)
-        q = cfg.reset_kappa * (self.joint_lo + eps * (self.joint_hi - self.joint_lo))
+        if cfg.reset_posture == "grasp":
+            span = self.ctrl_hi - self.ctrl_lo
+            eps = torch.rand((n, self.num_actions), generator=generator) * 2 - 1
+            ctrl = torch.clamp(
+                self.grasp_ctrl + cfg.grasp_noise * eps * span, self.ctrl_lo, self.ctrl_hi
+            )
+            # joints of joint-driven actuators start at their targets, the others at 0
+            q = torch.zeros((n, self.joint_lo.numel()))
+            drv = (self.act_joint >= 0).nonzero().flatten()
+            q[:, self.act_joint[drv]] = ctrl[:, drv]
+        else:
+            eps = torch.rand((n, self.joint_lo.numel()), generator=generator)
+            q = cfg.reset_kappa * (self.joint_lo + eps * (self.joint_hi - self.joint_lo))
+        # κ·q_min leaves the range where q_min > 0 (SPEC erratum): clip
+        q = torch.maximum(torch.minimum(q, self.joint_hi), self.joint_lo)
         for f, d, c in self.couplings:
             q[:, f] = c * q[:, d]
-        ctrl = torch.where(
-            self.act_joint >= 0,
-            q[:, self.act_joint.clamp(min=0)],
-            0.5 * (self.ctrl_lo + self.ctrl_hi),
-        )
-        ctrl = torch.clamp(ctrl, self.ctrl_lo, self.ctrl_hi)
+        if cfg.reset_posture != "grasp":
+            ctrl = torch.where(
+                self.act_joint >= 0,
+                q[:, self.act_joint.clamp(min=0)],
+                0.5 * (self.ctrl_lo + self.ctrl_hi),
+            )
+            ctrl = torch.clamp(ctrl, self.ctrl_lo, self.ctrl_hi)
         noise = (torch.rand((n, 3), generator=generator) * 2 - 1) * cfg.start_pos_noise
-        pos = torch.tensor([0.0, 0.0, cfg.start_height]) + noise
+        pos = self.start_pos + noise
         quat = random_quat(n, generator, dtype=torch.float32)
         self.target_quat[ids] = self.sample_targets(quat, generator)
         self.start_z[ids] = pos[:, 2]
@@ -256,11 +318,16 @@ class ReorientTask:
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
-        """action [N, A] in [−1, 1] → absolute joint targets, EMA-smoothed: ctrl [N, A]."""
+        """action [N, A] in [−1, 1] → ctrl [N, A]: absolute joint targets, EMA-smoothed, or
+        relative steps from the current targets (``ReorientConfig.action_mode``)."""
         a = torch.clamp(action, -1.0, 1.0)
-        target = self.ctrl_lo + 0.5 * (a + 1.0) * (self.ctrl_hi - self.ctrl_lo)
-        alpha = self.cfg.action_ema
-        self.ctrl = alpha * target + (1.0 - alpha) * self.ctrl
+        if self.cfg.action_mode == "relative":
+            step = self.ctrl + self.cfg.relative_step * a
+            self.ctrl = torch.maximum(torch.minimum(step, self.ctrl_hi), self.ctrl_lo)
+        else:
+            target = self.ctrl_lo + 0.5 * (a + 1.0) * (self.ctrl_hi - self.ctrl_lo)
+            alpha = self.cfg.action_ema
+            self.ctrl = alpha * target + (1.0 - alpha) * self.ctrl
         self.last_action = a
         return self.ctrl
 
@@ -334,8 +401,10 @@ class ReorientTask:
         rel_pos = st.obj_pos - self.target_pos
         rel_quat = quat_mul(st.obj_quat, quat_conj(self.target_quat))
         tips = (st.tip_pos - st.obj_pos[:, None, :]).flatten(1)
+        ctrl = 2.0 * (self.ctrl - self.ctrl_lo) / (self.ctrl_hi - self.ctrl_lo) - 1.0
         policy = torch.cat(
-            (jp, tips, rel_pos, rel_quat, st.obj_quat, self.target_quat, self.last_action), -1
+            (jp, tips, rel_pos, rel_quat, st.obj_quat, self.target_quat, self.last_action, ctrl),
+            -1,
         )
         n = st.obj_pos.shape[0]
         left = 1.0 - self.steps_on_target.float() / self.cfg.steps_per_target
