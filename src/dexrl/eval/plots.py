@@ -13,7 +13,11 @@ import numpy as np  # noqa: E402
 
 from dexrl.runs.common import read_metrics, read_run_meta  # noqa: E402
 
-CURVES = (("reward", "mean reward per step"), ("consecutive_successes", "consecutive successes"))
+CURVES = (
+    ("reward", "mean reward per step"),
+    ("final/consecutive_successes", "consecutive successes"),
+    ("targets_reached", "share of targets reached"),
+)
 
 
 def _group_key(run_dir: str) -> str:
@@ -28,10 +32,10 @@ def _group_key(run_dir: str) -> str:
 
 def _label(run_dirs: list[str]) -> str:
     meta = read_run_meta(run_dirs[0])
-    env = meta.get("config", {}).get("env", {})
+    task = meta.get("config", {}).get("task", {})
     lab = f"{meta.get('hand', '?')}"
-    if env.get("w_dist", 1) == 0:
-        lab += ", w_dist=0"
+    if task.get("weights", {}).get("dist", 1) == 0:
+        lab += ", weights.dist=0"
     if len(run_dirs) > 1:
         return f"{lab} ({len(run_dirs)} seeds)"
     return f"{lab} ({Path(run_dirs[0]).name})"
@@ -86,7 +90,7 @@ def training_curves(run_dirs: list[str], out_dir: Path, window: int | None = Non
         if ax.lines:
             ax.legend(fontsize=8)
         fig.tight_layout()
-        path = out_dir / f"curve_{key}.png"
+        path = out_dir / f"curve_{key.replace('/', '_')}.png"
         fig.savefig(path, dpi=120)
         plt.close(fig)
         written.append(path)

@@ -1,4 +1,4 @@
-"""The paper's evaluation protocol for reorientation (SPEC.md §1 "Evaluation protocol").
+"""The paper's evaluation protocol for reorientation (docs/tasks/reorient.md "Evaluation").
 
 100 episodes for each of seeds 42, 663, 9049; average consecutive successes, average steps per
 episode, episodes ended by drop and by timeout. Episodes run in parallel envs; each env has a
@@ -79,7 +79,7 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
     """Roll ``actor`` in ``env`` until ``episodes`` episodes ended → per-episode arrays.
 
     Returns ``consecutive_successes`` [E], ``episode_steps`` [E], ``end_reason`` [E] (int,
-    see ``dexrl.envs.reorient.END_REASONS``) and ``positions`` [P, 3] (object, palm frame).
+    see :class:`dexrl.envs.core.EndReason`) and ``positions`` [P, 3] (object, palm frame).
     """
     n = env.num_envs
     quota = torch.full((n,), episodes // n, dtype=torch.long)
@@ -100,8 +100,8 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
         t += 1
         ended = (done & active).nonzero().flatten()
         if ended.numel():
-            cs.append(ex["final_consecutive_successes"][ended])
-            steps.append(ex["final_episode_steps"][ended])
+            cs.append(ex["final_metrics"]["consecutive_successes"][ended])
+            steps.append(ex["final_episode_length"][ended])
             reason.append(ex["end_reason"][ended].long())
             count[ended] += 1
         with torch.inference_mode():

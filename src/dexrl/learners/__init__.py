@@ -1,1 +1,24 @@
-"""Learners: PPO + LSTM + asymmetric critic on rsl_rl (SPEC.md §1)."""
+"""Learner families, one module each; every module owns its training loop.
+
+A learner module provides ``Config`` (a frozen dataclass), ``PRESETS`` (named configs, at least
+``paper``), ``train(run, args) -> int`` (the loop: rollouts, updates, logging, checkpoints,
+resume), ``load_actor(run_or_pretrained, env, checkpoint=None)`` (a deterministic actor for
+evaluation) and ``export(...)`` where it can. See docs/architecture.md.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+LEARNERS = {
+    "rsl-ppo": "dexrl.learners.rsl_ppo",
+    "sb3-ppo": "dexrl.learners.sb3_ppo",
+}
+"""Family name → module. Planned: ``rsl-distill`` (DAgger student), ``rlpd`` (SAC / RLPD with a
+multi-head critic), ``fcn-q`` (pixel-wise Q-learning)."""
+
+
+def get(name: str):
+    if name not in LEARNERS:
+        raise KeyError(f"unknown learner '{name}'; valid learners: {', '.join(LEARNERS)}")
+    return importlib.import_module(LEARNERS[name])

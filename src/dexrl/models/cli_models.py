@@ -31,7 +31,10 @@ def list_hands() -> str:
 
 def export(hand: str, task: str, out: str | Path) -> Path:
     """Write the compiled scene of ``task`` for ``hand`` as MJCF that MjModel loads."""
-    spec = scenes.build_scene(hands.get(hand), task)
+    from dexrl import registry  # the CLI reads the task registry; the models layer does not
+
+    entry = registry.get(task)  # unknown tasks refused, listing the valid ones
+    spec = registry.load(entry.task).scene(hands.get(hand), registry.preset(task, "paper"))
     scenes.compile_scene(spec)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -46,7 +49,7 @@ def main(argv: list[str]) -> int:
     sub.add_parser("list", help="print the registered hands")
     e = sub.add_parser("export", help="write a task scene as MJCF")
     e.add_argument("--hand", required=True)
-    e.add_argument("--task", default="reorient", choices=sorted(scenes.TASK_SCENES))
+    e.add_argument("--task", default="reorient", help="a registered task (dexrl train --help)")
     e.add_argument("out", help="output .xml path")
     ns = p.parse_args(argv)
     if ns.cmd == "list":

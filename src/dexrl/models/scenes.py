@@ -27,6 +27,52 @@ def _mat2quat(mat: np.ndarray) -> np.ndarray:
     return q
 
 
+# Every attribute of an attached element that holds a name of the hand's elements: the element's
+# own name and its references to others (all prefixed by ``MjSpec.attach``). Default-class
+# references (``childclass``, ``classname``) are left out on purpose: see :func:`attach_hand`.
+_NAME_FIELDS: dict[str, tuple[str, ...]] = {
+    "actuators": ("name", "target", "refsite", "slidersite"),
+    "bodies": ("name",),
+    "cameras": ("name", "targetbody"),
+    "equalities": ("name", "name1", "name2"),
+    "excludes": ("name", "bodyname1", "bodyname2"),
+    "flexes": ("name", "material", "vertbody", "nodebody"),
+    "frames": ("name",),
+    "geoms": ("name", "meshname", "material", "hfieldname"),
+    "hfields": ("name",),
+    "joints": ("name",),
+    "keys": ("name",),
+    "lights": ("name", "targetbody", "texture"),
+    "materials": ("name", "textures"),
+    "meshes": ("name", "material"),
+    "numerics": ("name",),
+    "pairs": ("name", "geomname1", "geomname2"),
+    "plugins": ("name",),
+    "sensors": ("name", "objname", "refname"),
+    "sites": ("name", "material", "meshname"),
+    "skins": ("name", "material", "bodyname"),
+    "tendons": ("name", "material"),
+    "texts": ("name",),
+    "textures": ("name",),
+    "tuples": ("name", "objname"),
+}
+
+
+def _strip_prefix(spec: mujoco.MjSpec, prefix: str) -> None:
+    """Remove ``prefix`` from every element name and name reference of ``spec`` that has it."""
+    for kind, fields in _NAME_FIELDS.items():
+        for el in getattr(spec, kind):
+            for f in fields:
+                v = getattr(el, f)
+                if isinstance(v, str):
+                    if v.startswith(prefix):
+                        setattr(el, f, v.removeprefix(prefix))
+                else:  # a string vector (a material's textures, a tuple's objects, ...)
+                    names = list(v)
+                    if any(n.startswith(prefix) for n in names):
+                        setattr(el, f, [n.removeprefix(prefix) for n in names])
+
+
 def attach_hand(
     scene: mujoco.MjSpec,
     hand: HandSpec,
@@ -34,7 +80,20 @@ def attach_hand(
     palm_pos=(0.0, 0.0, 0.0),
     palm_quat=(1.0, 0.0, 0.0, 0.0),
 ) -> None:
-    """Attach ``hand`` to ``scene`` so that its palm site lies at ``palm_pos``/``palm_quat``."""
+    """Attach ``hand`` to ``scene`` so that its palm site lies at ``palm_pos``/``palm_quat``.
+
+    The hand's elements keep their own names (those of the HandSpec), with no MuJoCo warning:
+    an attach with an empty prefix prints "Attaching a spec with an empty prefix ..." on every
+    call, so the hand is attached under the prefix ``"<hand name>/"`` and the prefix is then
+    removed again from the names of its elements and from every reference to them. Only the
+    hand's default classes keep it (``shadow_hand/right_hand``, ``shadow-like/main``, ...):
+    unprefixed, the hand's ``main`` class would clash with the scene's own in the exported XML
+    (what MuJoCo's warning is about); class names are not part of the compiled model.
+
+    The scene's ``option``, ``visual`` and ``statistic`` are the scene's, as before: the hand's
+    (e.g. Shadow's elliptic cones) are set to the scene's before the attach, which would keep
+    the parent's values anyway, so that it reports no conflict either.
+    """
     hspec = hand.mjspec()
     p, r = hands_mod.palm_pose(hspec, hand.palm_site)
     # T_world_root = T_world_palm * inv(T_root_palm)
@@ -44,11 +103,12 @@ def attach_hand(
     r_root = r_des @ r.T
     p_root = np.asarray(palm_pos) - r_root @ p
     frame = scene.worldbody.add_frame(pos=list(p_root), quat=list(_mat2quat(r_root)))
-    with warnings.catch_warnings():
-        # names stay unprefixed so that HandSpec names are the scene's names; the XML export
-        # of such a scene loads (tested), which is what the warning is about
-        warnings.simplefilter("ignore", UserWarning)
-        scene.attach(hspec, frame=frame, prefix="")
+    hspec.option = scene.option
+    hspec.visual = scene.visual
+    hspec.stat = scene.stat
+    prefix = f"{hand.name}/"
+    scene.attach(hspec, frame=frame, prefix=prefix)
+    _strip_prefix(scene, prefix)
 
 
 def add_touch_sensors(scene: mujoco.MjSpec, hand: HandSpec, radius: float = 0.016) -> list[str]:
@@ -135,16 +195,6 @@ def reorient_scene(hand: HandSpec, cfg: ReorientSceneConfig | None = None) -> mu
     add_touch_sensors(scene, hand)
     add_visuals(scene)
     return scene
-
-
-TASK_SCENES = {"reorient": reorient_scene}
-
-
-def build_scene(hand: HandSpec, task: str) -> mujoco.MjSpec:
-    """The scene of a registered task for a hand; unknown task names are refused."""
-    if task not in TASK_SCENES:
-        raise KeyError(f"unknown task '{task}'; valid tasks: {', '.join(TASK_SCENES)}")
-    return TASK_SCENES[task](hand)
 
 
 def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:

@@ -1,7 +1,8 @@
-"""In-hand cube reorientation with target-position guidance (SPEC.md §1).
+"""In-hand cube reorientation with target-position guidance (docs/tasks/reorient.md).
 
-Batched torch functions over every world; the task never steps the simulator. The env reads
-the simulator into a :class:`ReorientState` (index arrays built once here), then calls
+Batched torch over every world on the task's device; the task never steps the simulator (the
+task contract of :mod:`dexrl.envs.core`). The env reads the simulator into a
+:class:`ReorientState` (index tensors built once here), then calls
 :meth:`ReorientTask.evaluate` (reward terms, terminations, metrics) and
 :meth:`ReorientTask.observe` (observation groups).
 """
@@ -15,25 +16,27 @@ import mujoco
 import numpy as np
 import torch
 
+from dexrl.envs.core import EndReason, Reset, StepResult
 from dexrl.models.hands import PALM, HandSpec
-from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, ReorientSceneConfig
+from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, ReorientSceneConfig, reorient_scene
 from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
 
 REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")
+
+
+def _default_weights() -> dict[str, float]:
+    return {"dist": 10.0, "rot": 1.0, "success": 250.0, "drop": 50.0, "timeout": 25.0}
 
 
 @dataclass(frozen=True)
 class ReorientConfig:
     """Task parameters; defaults are SPEC.md §1."""
 
-    w_dist: float = 10.0
-    """Penalty per metre from the target position (SPEC erratum: a penalty); 0 = ablation."""
-    w_rot: float = 1.0
-    """Weight of 1 / (|Δθ| + rot_eps)."""
+    weights: dict[str, float] = field(default_factory=_default_weights)
+    """Reward term → weight; r = Σ weight·term. ``dist`` (−‖p_obj − p_target‖, m: 10 per metre,
+    the seed's erratum fixed; 0 is the no-target-position ablation), ``rot`` (1/(|Δθ| +
+    rot_eps)), ``success`` (+250), ``drop`` (−50), ``timeout`` (−25)."""
     rot_eps: float = 0.1
-    success_bonus: float = 250.0
-    drop_penalty: float = 50.0
-    timeout_penalty: float = 25.0
     success_tolerance: float = 0.4
     """rad; below it the target counts as reached."""
     steps_per_target: int = 160
@@ -99,9 +102,15 @@ class ReorientConfig:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         if self.relative_step <= 0:
             raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
-        if self.w_dist < 0:
+        if set(self.weights) != set(REWARD_TERMS):
             raise ValueError(
-                f"w_dist is a penalty weight and must be >= 0 (0 disables it), got {self.w_dist}"
+                f"weights must name exactly the terms {list(REWARD_TERMS)}, got {list(self.weights)}"
+            )
+        bad = {k: v for k, v in self.weights.items() if not np.isfinite(v) or v < 0}
+        if bad:
+            raise ValueError(
+                f"weights are magnitudes (terms carry their sign) and must be finite and >= 0 "
+                f"(0 disables a term), got {bad}"
             )
 
 
@@ -164,39 +173,38 @@ class ReorientTask:
 
     name = "reorient"
 
-    def __init__(
-        self,
-        hand: HandSpec,
-        model: mujoco.MjModel,
-        num_envs: int,
-        cfg: ReorientConfig | None = None,
-        device: str | torch.device = "cpu",
-    ) -> None:
+    @staticmethod
+    def scene(hand: HandSpec, cfg: ReorientConfig) -> mujoco.MjSpec:
+        return reorient_scene(hand, cfg.scene)
+
+    def __init__(self, hand: HandSpec, sim, num_envs: int, cfg: ReorientConfig | None = None,
+                 device: str | torch.device = "cpu") -> None:  # fmt: skip
         self.cfg = cfg or ReorientConfig()
         self.hand = hand
-        self.model = model
+        model = self.model = sim.model
         self.num_envs = num_envs
-        self.device = torch.device(device)
-        n2i = mujoco.mj_name2id
+        self.device = dev = torch.device(device)
         obj = mujoco.mjtObj
-        jid = [n2i(model, obj.mjOBJ_JOINT, j) for j in hand.joints]
-        self.joint_qadr = torch.as_tensor(model.jnt_qposadr[jid], dtype=torch.long)
-        self.joint_dadr = torch.as_tensor(model.jnt_dofadr[jid], dtype=torch.long)
+
+        def tensor(x, dtype=torch.float32):
+            return torch.as_tensor(np.asarray(x), dtype=dtype, device=dev)
+
+        jid = [sim.name2id(obj.mjOBJ_JOINT, j) for j in hand.joints]
+        self.joint_qadr = tensor(model.jnt_qposadr[jid], torch.long)
+        self.joint_dadr = tensor(model.jnt_dofadr[jid], torch.long)
         lim = np.array([hand.joint_limits[j] for j in hand.joints], dtype=np.float32)
-        self.joint_lo = torch.as_tensor(lim[:, 0])
-        self.joint_hi = torch.as_tensor(lim[:, 1])
-        fj = n2i(model, obj.mjOBJ_JOINT, OBJECT_JOINT)
+        self.joint_lo, self.joint_hi = tensor(lim[:, 0]), tensor(lim[:, 1])
+        fj = sim.name2id(obj.mjOBJ_JOINT, OBJECT_JOINT)
         self.obj_qadr = int(model.jnt_qposadr[fj])
         self.obj_dadr = int(model.jnt_dofadr[fj])
-        self.tip_sites = torch.as_tensor(
-            [n2i(model, obj.mjOBJ_SITE, s) for s in hand.fingertips.values()], dtype=torch.long
+        self.tip_sites = tensor(
+            [sim.name2id(obj.mjOBJ_SITE, s) for s in hand.fingertips.values()], torch.long
         )
-        touch = [model.sensor(f"touch_{f}") for f in hand.fingertips]
-        self.touch_adr = torch.as_tensor([s.adr[0] for s in touch], dtype=torch.long)
-        self.target_mocap = int(model.body_mocapid[n2i(model, obj.mjOBJ_BODY, TARGET_BODY)])
+        touch = [sim.name2id(obj.mjOBJ_SENSOR, f"touch_{f}") for f in hand.fingertips]
+        self.touch_adr = tensor(model.sensor_adr[touch], torch.long)
+        self.target_mocap = int(model.body_mocapid[sim.name2id(obj.mjOBJ_BODY, TARGET_BODY)])
         ctrl = model.actuator_ctrlrange.astype(np.float32)
-        self.ctrl_lo = torch.as_tensor(ctrl[:, 0])
-        self.ctrl_hi = torch.as_tensor(ctrl[:, 1])
+        self.ctrl_lo, self.ctrl_hi = tensor(ctrl[:, 0]), tensor(ctrl[:, 1])
         # the driver joint of each actuator (joint transmission) or -1 (tendon)
         act_joint = [
             hand.joints.index(model.joint(int(model.actuator_trnid[a, 0])).name)
@@ -204,38 +212,40 @@ class ReorientTask:
             else -1
             for a in range(model.nu)
         ]
-        self.act_joint = torch.as_tensor(act_joint, dtype=torch.long)
+        self.act_joint = tensor(act_joint, torch.long)
         self.couplings = [
             (hand.joints.index(f), hand.joints.index(d), c)
             for f, d, c in hand.couplings
             if f in hand.joints and d in hand.joints
         ]
         tp = self.cfg.target_position or target_position(hand, self.cfg.scene.cube_size)
-        self.target_pos = torch.tensor(tp, dtype=torch.float32)
-        sp = self.cfg.start_position or tp
-        self.start_pos = torch.tensor(sp, dtype=torch.float32)
+        self.target_pos = tensor(tp)
+        self.start_pos = tensor(self.cfg.start_position or tp)
         frac = [grasp_fraction(model.actuator(a).name) for a in range(model.nu)]
-        frac = [self.cfg.grasp_flex if f is None else f for f in frac]
-        self.grasp_ctrl = self.ctrl_lo + torch.tensor(frac) * (self.ctrl_hi - self.ctrl_lo)
+        frac = tensor([self.cfg.grasp_flex if f is None else f for f in frac])
+        self.grasp_ctrl = self.ctrl_lo + frac * (self.ctrl_hi - self.ctrl_lo)
         self.target_max_angle = float(self.cfg.target_max_angle)
         self.num_actions = model.nu
         self.num_fingers = len(hand.fingertips)
+        self.substeps = self.cfg.scene.substeps
+        self.max_episode_steps = self.cfg.max_episode_steps
+        self.weights = dict(self.cfg.weights)
         n = num_envs
-        self.target_quat = torch.zeros((n, 4))
+        self.target_quat = torch.zeros((n, 4), device=dev)
         self.target_quat[:, 0] = 1
-        self.start_z = torch.zeros(n)
-        self.steps_on_target = torch.zeros(n, dtype=torch.long)
-        self.consecutive_successes = torch.zeros(n, dtype=torch.long)
-        self.episode_steps = torch.zeros(n, dtype=torch.long)
-        self.last_action = torch.zeros((n, model.nu))
-        self.ctrl = torch.zeros((n, model.nu))
+        self.start_z = torch.zeros(n, device=dev)
+        self.steps_on_target = torch.zeros(n, dtype=torch.long, device=dev)
+        self.consecutive_successes = torch.zeros(n, dtype=torch.long, device=dev)
+        self.episode_steps = torch.zeros(n, dtype=torch.long, device=dev)
+        self.last_action = torch.zeros((n, model.nu), device=dev)
+        self.ctrl = torch.zeros((n, model.nu), device=dev)
 
     # ---------------------------------------------------------------------------- reading
-    def read(self, qpos: torch.Tensor, qvel: torch.Tensor, site_xpos, sensordata) -> ReorientState:
-        """Simulator arrays (float64 views) → ReorientState (float32)."""
+    def read(self, sim) -> ReorientState:
+        """Simulator views (float64 on cpu, float32 on warp) → ReorientState (float32)."""
         # a copy, also when the sim is already float32 (slices below must not alias it)
-        q = qpos.to(torch.float32, copy=True)
-        v = qvel.to(torch.float32, copy=True)
+        q = sim.qpos.to(torch.float32, copy=True)
+        v = sim.qvel.to(torch.float32, copy=True)
         o, d = self.obj_qadr, self.obj_dadr
         return ReorientState(
             joint_pos=q[:, self.joint_qadr],
@@ -244,35 +254,37 @@ class ReorientTask:
             obj_quat=q[:, o + 3 : o + 7],
             obj_linvel=v[:, d : d + 3],
             obj_angvel=v[:, d + 3 : d + 6],
-            tip_pos=site_xpos.float()[:, self.tip_sites],
-            touch=sensordata.float()[:, self.touch_adr],
+            tip_pos=sim.site_xpos.float()[:, self.tip_sites],
+            touch=sim.sensordata.float()[:, self.touch_adr],
         )
 
-    # ---------------------------------------------------------------------------- resets
-    def sample_reset(
-        self, ids: torch.Tensor, generator: torch.Generator
-    ) -> dict[str, torch.Tensor]:
-        """Initial state of rows ``ids``: hand posture, cube pose, target; counters cleared.
+    def mocap(self) -> dict[int, tuple[torch.Tensor, torch.Tensor]]:
+        """The target marker: mocap id → (pos [N, 3], quat [N, 4])."""
+        return {self.target_mocap: (self.target_pos.expand(self.num_envs, 3), self.target_quat)}
 
-        Returns the hand joint positions [n, J] (followers set from their drivers), the cube's
-        free-joint qpos [n, 7] and the initial ctrl [n, nu].
-        """
+    # ---------------------------------------------------------------------------- resets
+    def sample_reset(self, ids: torch.Tensor, generator: torch.Generator) -> Reset:
+        """Initial state of rows ``ids``: hand posture, cube pose, target; counters cleared."""
         n = ids.numel()
-        cfg = self.cfg
+        cfg, dev = self.cfg, self.device
+
+        def rand(*shape):
+            return torch.rand(shape, generator=generator, device=dev)
+
         if cfg.reset_posture == "grasp":
             span = self.ctrl_hi - self.ctrl_lo
-            eps = torch.rand((n, self.num_actions), generator=generator) * 2 - 1
+            eps = rand(n, self.num_actions) * 2 - 1
             ctrl = torch.clamp(
                 self.grasp_ctrl + cfg.grasp_noise * eps * span, self.ctrl_lo, self.ctrl_hi
             )
             # joints of joint-driven actuators start at their targets, the others at 0
-            q = torch.zeros((n, self.joint_lo.numel()))
+            q = torch.zeros((n, self.joint_lo.numel()), device=dev)
             drv = (self.act_joint >= 0).nonzero().flatten()
             q[:, self.act_joint[drv]] = ctrl[:, drv]
         else:
-            eps = torch.rand((n, self.joint_lo.numel()), generator=generator)
+            eps = rand(n, self.joint_lo.numel())
             q = cfg.reset_kappa * (self.joint_lo + eps * (self.joint_hi - self.joint_lo))
-        # κ·q_min leaves the range where q_min > 0 (SPEC erratum): clip
+        # κ·q_min leaves the range where q_min > 0 (an erratum of the seed): clip
         q = torch.maximum(torch.minimum(q, self.joint_hi), self.joint_lo)
         for f, d, c in self.couplings:
             q[:, f] = c * q[:, d]
@@ -283,9 +295,8 @@ class ReorientTask:
                 0.5 * (self.ctrl_lo + self.ctrl_hi),
             )
             ctrl = torch.clamp(ctrl, self.ctrl_lo, self.ctrl_hi)
-        noise = (torch.rand((n, 3), generator=generator) * 2 - 1) * cfg.start_pos_noise
-        pos = self.start_pos + noise
-        quat = random_quat(n, generator, dtype=torch.float32)
+        pos = self.start_pos + (rand(n, 3) * 2 - 1) * cfg.start_pos_noise
+        quat = random_quat(n, generator, dtype=torch.float32, device=dev)
         self.target_quat[ids] = self.sample_targets(quat, generator)
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
@@ -293,28 +304,51 @@ class ReorientTask:
         self.episode_steps[ids] = 0
         self.last_action[ids] = 0
         self.ctrl[ids] = ctrl
-        return {"joint_pos": q, "obj_qpos": torch.cat((pos, quat), -1), "ctrl": ctrl}
+        o = self.obj_qadr
+        cols = torch.cat((self.joint_qadr, torch.arange(o, o + 7, device=dev)))
+        return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl)
 
     def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """New targets [n, 4] for objects at orientations ``current`` [n, 4] (see
         ReorientConfig.target_max_angle)."""
-        n = current.shape[0]
+        n, dev = current.shape[0], self.device
         if self.target_max_angle >= math.pi:
-            return random_quat(n, generator, dtype=torch.float32)
+            return random_quat(n, generator, dtype=torch.float32, device=dev)
         hi = self.target_max_angle
         lo = min(hi, max(self.cfg.success_tolerance + 0.05, hi / 2))
-        angle = lo + (hi - lo) * torch.rand(n, generator=generator)
-        axis = torch.randn((n, 3), generator=generator)
+        angle = lo + (hi - lo) * torch.rand(n, generator=generator, device=dev)
+        axis = torch.randn((n, 3), generator=generator, device=dev)
         axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
         turn = torch.cat((torch.cos(angle / 2)[:, None], torch.sin(angle / 2)[:, None] * axis), -1)
         return quat_mul(turn, current)
 
-    def update_curriculum(self, reached_fraction: float) -> float:
-        """Widen the target range when enough targets were reached; returns the new angle."""
+    # ---------------------------------------------------------------------------- curriculum
+    def desynchronise(self, generator: torch.Generator) -> None:
+        """Spread the worlds over the per-target clock (training), so that they do not all
+        time out together."""
+        high = self.cfg.steps_per_target
+        self.steps_on_target[:] = torch.randint(
+            0, high, (self.num_envs,), generator=generator, device=self.device
+        )
+
+    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
+        """Called by the learner once per iteration with the iteration's figures; widens the
+        target range when enough targets were reached. Returns what to log: the share of the
+        targets that ended (reached, dropped or timed out) that were reached, and the range."""
+        r = stats.get("metrics/targets_reached", 0.0)
+        f = stats.get("metrics/targets_failed", 0.0)
+        reached = r / (r + f) if r + f > 0 else 0.0
         step = self.cfg.curriculum_step
-        if step > 0 and reached_fraction > self.cfg.curriculum_threshold:
+        if step > 0 and reached > self.cfg.curriculum_threshold:
             self.target_max_angle = min(math.pi, self.target_max_angle + step)
-        return self.target_max_angle
+        return {"targets_reached": reached, "target_max_angle": self.target_max_angle}
+
+    def state_dict(self) -> dict[str, float]:
+        """Training state that a checkpoint keeps (the curriculum)."""
+        return {"target_max_angle": self.target_max_angle}
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        self.target_max_angle = float(state.get("target_max_angle", self.target_max_angle))
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
@@ -333,7 +367,7 @@ class ReorientTask:
 
     # ---------------------------------------------------------------------------- maths
     def reward_terms(self, st: ReorientState) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-        """Unweighted reward terms [N] each, and the angle to target Δθ [N]."""
+        """Unweighted reward terms [N] each (signed), and the angle to target Δθ [N]."""
         cfg = self.cfg
         angle = quat_angle(st.obj_quat, self.target_quat)
         dist = torch.linalg.vector_norm(st.obj_pos - self.target_pos, dim=-1)
@@ -349,26 +383,13 @@ class ReorientTask:
         }
         return terms, angle
 
-    def weights(self) -> dict[str, float]:
-        c = self.cfg
-        return {
-            "dist": c.w_dist,
-            "rot": c.w_rot,
-            "success": c.success_bonus,
-            "drop": c.drop_penalty,
-            "timeout": c.timeout_penalty,
-        }
+    def evaluate(self, st: ReorientState, generator: torch.Generator) -> StepResult:
+        """Advance counters; unweighted terms, ends and metrics of this step.
 
-    def evaluate(self, st: ReorientState, generator: torch.Generator):
-        """Advance counters; return (weighted terms, terminated, truncated, reason, metrics).
-
-        reason: int8 [N], 0 running, 1 drop, 2 timeout, 3 finished, 4 time limit.
-        On success a new target is drawn and the per-target counter restarts (SPEC.md §1).
+        On success a new target is drawn and the per-target counter restarts (the paper).
         """
         cfg = self.cfg
         terms, angle = self.reward_terms(st)
-        w = self.weights()
-        weighted = {k: w[k] * v for k, v in terms.items()}
         success = terms["success"] > 0
         self.steps_on_target += 1
         self.episode_steps += 1
@@ -382,17 +403,20 @@ class ReorientTask:
         finished = self.consecutive_successes >= cfg.max_consecutive_successes
         terminated = dropped | timeout | finished
         truncated = (self.episode_steps >= cfg.max_episode_steps) & ~terminated
-        reason = torch.zeros(self.num_envs, dtype=torch.int8)
-        reason[truncated] = 4
-        reason[finished] = 3
-        reason[timeout] = 2
-        reason[dropped] = 1
+        reason = torch.zeros(self.num_envs, dtype=torch.int8, device=self.device)
+        reason[truncated] = EndReason.TIME_LIMIT
+        reason[finished] = EndReason.FINISHED
+        reason[timeout] = EndReason.TIMEOUT
+        reason[dropped] = EndReason.DROP
         metrics = {
             "angle_to_target": angle,
             "consecutive_successes": self.consecutive_successes.float(),
             "dist_to_target": -terms["dist"],
+            "episode_steps": self.episode_steps.float(),
+            "targets_reached": success.float(),
+            "targets_failed": (dropped | timeout).float(),
         }
-        return weighted, terminated, truncated, reason, metrics
+        return StepResult(terms, terminated, truncated, reason, metrics)
 
     def observe(self, st: ReorientState) -> dict[str, torch.Tensor]:
         """Observation groups: ``policy`` [N, P] and ``critic`` [N, C] (a superset)."""
@@ -422,3 +446,13 @@ class ReorientTask:
             -1,
         )
         return {"policy": policy, "critic": critic}
+
+
+# Named task configs. "paper" is the seed's setting (with its errata fixed). "cpu" trains with a
+# target curriculum (targets near the cube's orientation first, widened to the whole of SO(3) as
+# they are reached): on a laptop CPU's budget uniform targets give PPO no success to learn from.
+# Evaluation always uses the paper's uniform targets.
+PRESETS: dict[str, ReorientConfig] = {
+    "paper": ReorientConfig(),
+    "cpu": ReorientConfig(target_max_angle=0.8, curriculum_step=0.1, curriculum_threshold=0.4),
+}

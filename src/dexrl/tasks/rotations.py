@@ -48,9 +48,11 @@ def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v + w * t + torch.cross(u, t, dim=-1)
 
 
-def random_quat(n: int, generator: torch.Generator, dtype=torch.float64) -> torch.Tensor:
+def random_quat(
+    n: int, generator: torch.Generator, dtype=torch.float64, device=None
+) -> torch.Tensor:
     """n orientations uniform on SO(3) (Shoemake's method) → [n, 4], w ≥ 0."""
-    u = torch.rand((n, 3), generator=generator, dtype=dtype)
+    u = torch.rand((n, 3), generator=generator, dtype=dtype, device=device or generator.device)
     r1 = torch.sqrt(1 - u[:, 0])
     r2 = torch.sqrt(u[:, 0])
     t1 = 2 * torch.pi * u[:, 1]

@@ -1,0 +1,384 @@
+"""rsl_rl PPO (LSTM actor, asymmetric critic) and its training loop, for every task on the
+batched env (docs/tasks/reorient.md "Learner").
+
+dexrl does not reimplement PPO: :func:`train_cfg` turns a :class:`Config` into rsl_rl's
+``train_cfg`` dict, and :func:`make_ppo` builds rsl_rl's ``PPO`` (models, storage, optimiser)
+from it. The actor is ``RNNModel`` (LSTM → MLP) on the observation group ``policy``; the
+critic sees the privileged group ``critic`` (an MLP, or an LSTM → MLP with ``critic_rnn``).
+:func:`train` is the loop, top to bottom: act → step → store → returns → update → log →
+checkpoint; data-parallel under ``torchrun`` through rsl_rl's multi-GPU path.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import torch
+from rsl_rl.algorithms import PPO
+
+
+@dataclass(frozen=True)
+class Config:
+    """Learner and rollout parameters; the defaults are the paper's."""
+
+    num_envs: int = 4096
+    """Parallel worlds."""
+    num_steps_per_env: int = 24
+    """Rollout length per env per iteration (also the truncated-BPTT length of the LSTM)."""
+    max_iterations: int = 5000
+    """Total iterations of a run (a resumed run continues up to this count)."""
+    rnn_type: str = "lstm"
+    """Recurrent layer of the actor: "lstm" or "gru" ("none": a plain MLP actor)."""
+    rnn_hidden_dim: int = 1024
+    """Hidden units of the actor's recurrent layer."""
+    rnn_num_layers: int = 1
+    """Stacked recurrent layers."""
+    actor_hidden_dims: tuple[int, ...] = (512,)
+    """MLP after the recurrent layer."""
+    critic_hidden_dims: tuple[int, ...] = (1024, 512)
+    """Critic MLP (after the critic's recurrent layer when ``critic_rnn``)."""
+    critic_rnn: bool = False
+    """Give the critic its own LSTM (the critic group is full state, so an MLP suffices)."""
+    activation: str = "relu"
+    """Activation of the MLPs (SPEC.md §1: ReLU)."""
+    obs_normalization: bool = True
+    """Running mean/std normalisation of each model's inputs (stored in checkpoints)."""
+    init_std: float = 1.0
+    """Initial standard deviation of the Gaussian policy (actions live in [−1, 1])."""
+    learning_rate: float = 3e-4
+    """Adam learning rate (the start value when ``schedule`` is "adaptive")."""
+    schedule: str = "fixed"
+    """"fixed" or "adaptive" (rsl_rl: the lr follows ``desired_kl``)."""
+    desired_kl: float = 0.01
+    """Target KL per update for the adaptive schedule."""
+    clip_param: float = 0.2
+    """PPO ratio clip (also the value clip)."""
+    entropy_coef: float = 0.01
+    """Entropy bonus."""
+    value_loss_coef: float = 1.0
+    """Weight of the value loss."""
+    clipped_value_loss: bool = True
+    """Clip value updates to ±clip_param (absolute units, so it needs returns of order 1)."""
+    reward_scale: float = 0.01
+    """Rewards are multiplied by this before PPO sees them (rl_games' Shadow-hand setting,
+    0.01): with a +250 success bonus, unscaled returns are in the hundreds and rsl_rl's clipped
+    value loss (±clip_param per update) could barely move the critic. Logged rewards are
+    unscaled."""
+    gamma: float = 0.99
+    """Discount."""
+    lam: float = 0.95
+    """GAE λ."""
+    num_learning_epochs: int = 5
+    """Passes over a rollout per iteration."""
+    num_mini_batches: int = 4
+    """Mini-batches per epoch (split over envs for recurrent models)."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip."""
+    save_interval: int = 50
+    """Iterations between periodic checkpoints (``latest.pt`` is written every iteration)."""
+
+    def __post_init__(self) -> None:
+        if self.rnn_type not in ("lstm", "gru", "none"):
+            raise ValueError(f"rnn_type must be 'lstm', 'gru' or 'none', got {self.rnn_type!r}")
+        if self.schedule not in ("fixed", "adaptive"):
+            raise ValueError(f"schedule must be 'fixed' or 'adaptive', got {self.schedule!r}")
+        for name in ("num_envs", "num_steps_per_env", "max_iterations", "rnn_hidden_dim"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_mini_batches < 1 or self.num_mini_batches > self.num_envs:
+            raise ValueError(
+                f"num_mini_batches must be in [1, num_envs={self.num_envs}] (recurrent mini-batches "
+                f"split the envs), got {self.num_mini_batches}"
+            )
+        if not 0 < self.learning_rate < 1 or self.init_std <= 0:
+            raise ValueError("learning_rate must be in (0, 1) and init_std > 0")
+
+
+PRESETS: dict[str, Config] = {
+    # SPEC.md §1: LSTM 1024 → FC 512, 4096 envs, 24 steps per env per iteration; a GPU's job
+    "paper": Config(),
+    # sized by measurement on a 2-core CPU: 256 envs × 64 steps (the update stays small against
+    # simulation), a small LSTM, the paper's fixed lr 3e-4 (a KL-adaptive lr fell to its floor
+    # of 1e-5 and nothing was learned), no entropy bonus (one made the std grow), reward scale
+    # 0.01. With the target curriculum of the cpu task preset, 15 minutes
+    # (3.5 M steps) did not yet beat a random policy (bench/learn_reorient.py): a start, not a
+    # recipe that learns on a laptop
+    "cpu": Config(
+        num_envs=256,
+        num_steps_per_env=64,
+        max_iterations=100000,
+        rnn_hidden_dim=128,
+        actor_hidden_dims=(256, 128),
+        critic_hidden_dims=(256, 128),
+        init_std=0.5,
+        learning_rate=3e-4,
+        schedule="fixed",
+        num_learning_epochs=5,
+        num_mini_batches=4,
+        # an entropy bonus made the std grow and no skill appear in short CPU runs; rl_games'
+        # Shadow-hand config uses none either
+        entropy_coef=0.0,
+        save_interval=25,
+    ),
+}
+
+
+def train_cfg(cfg: Config, multi_gpu: dict | None = None) -> dict:
+    """Config → rsl_rl ``train_cfg`` (actor on ``policy``, critic on ``critic``)."""
+    actor = {
+        "class_name": "RNNModel",
+        "hidden_dims": list(cfg.actor_hidden_dims),
+        "activation": cfg.activation,
+        "obs_normalization": cfg.obs_normalization,
+        "rnn_type": cfg.rnn_type,
+        "rnn_hidden_dim": cfg.rnn_hidden_dim,
+        "rnn_num_layers": cfg.rnn_num_layers,
+        "distribution_cfg": {
+            "class_name": "GaussianDistribution",
+            "init_std": cfg.init_std,
+            "std_type": "log",
+        },
+    }
+    critic = {
+        "class_name": "RNNModel" if cfg.critic_rnn else "MLPModel",
+        "hidden_dims": list(cfg.critic_hidden_dims),
+        "activation": cfg.activation,
+        "obs_normalization": cfg.obs_normalization,
+    }
+    if cfg.rnn_type == "none":
+        actor["class_name"] = "MLPModel"
+        for k in ("rnn_type", "rnn_hidden_dim", "rnn_num_layers"):
+            actor.pop(k)
+    if cfg.critic_rnn and cfg.rnn_type != "none":
+        critic.update(rnn_type=cfg.rnn_type, rnn_hidden_dim=cfg.rnn_hidden_dim, rnn_num_layers=1)
+    return {
+        "num_steps_per_env": cfg.num_steps_per_env,
+        "save_interval": cfg.save_interval,
+        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "actor": actor,
+        "critic": critic,
+        "algorithm": {
+            "class_name": "PPO",
+            "num_learning_epochs": cfg.num_learning_epochs,
+            "num_mini_batches": cfg.num_mini_batches,
+            "clip_param": cfg.clip_param,
+            "gamma": cfg.gamma,
+            "lam": cfg.lam,
+            "value_loss_coef": cfg.value_loss_coef,
+            "entropy_coef": cfg.entropy_coef,
+            "learning_rate": cfg.learning_rate,
+            "max_grad_norm": cfg.max_grad_norm,
+            "use_clipped_value_loss": cfg.clipped_value_loss,
+            "schedule": cfg.schedule,
+            "desired_kl": cfg.desired_kl,
+        },
+        "multi_gpu": multi_gpu,
+        "check_for_nan": True,
+    }
+
+
+def make_ppo(env, cfg: Config, device: str = "cpu", multi_gpu: dict | None = None) -> PPO:
+    """rsl_rl's PPO for ``env`` (an rsl_rl VecEnv with groups ``policy``/``critic``)."""
+    obs = env.get_observations()
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both models
+        return PPO.construct_algorithm(obs, env, train_cfg(cfg, multi_gpu), str(device))
+
+
+PPOConfig = Config  # the name earlier scripts import
+
+
+# ---------------------------------------------------------------------------------- envs
+def make_env(run, num_envs: int, seed: int, *, threads: int = 0, backend="cpu", device="cpu",
+             task_cfg=None):  # fmt: skip
+    """The rsl_rl VecEnv of a run's task, hand and config (``task_cfg`` overrides it)."""
+    from dexrl import registry
+    from dexrl.envs.adapters import RslVecEnv
+
+    cfg = run.cfg.task if task_cfg is None else task_cfg
+    env = registry.make_env(run.task, num_envs, run.hand, cfg, seed=seed, nthread=threads,
+                            backend=backend, device=device)  # fmt: skip
+    return RslVecEnv(env)
+
+
+# ---------------------------------------------------------------------------------- ckpts
+def checkpoint_state(alg: PPO, env, iteration: int, env_steps: int) -> dict:
+    """Model, optimiser and normaliser state (in the state dicts), counters, RNGs, task state."""
+    task_state = env.task.state_dict() if hasattr(env.task, "state_dict") else {}
+    return {
+        "iteration": int(iteration),
+        "env_steps": int(env_steps),
+        "learning_rate": float(alg.learning_rate),
+        **alg.save(),
+        "rng": {"torch": torch.get_rng_state(), "env": env.generator.get_state().cpu()},
+        "task_state": task_state,
+    }
+
+
+def restore(alg: PPO, env, checkpoint: dict, rng: bool = True) -> None:
+    from dexrl.runs.lifecycle import CheckpointError
+
+    try:
+        alg.load(checkpoint, {"actor": True, "critic": True, "optimizer": True}, strict=True)
+    except (RuntimeError, KeyError, ValueError) as e:
+        raise CheckpointError(f"checkpoint does not match this model ({e})") from e
+    alg.learning_rate = checkpoint["learning_rate"]
+    for g in alg.optimizer.param_groups:
+        g["lr"] = alg.learning_rate
+    if rng:
+        torch.set_rng_state(checkpoint["rng"]["torch"])
+        env.generator.set_state(checkpoint["rng"]["env"].to(env.generator.device))
+        if hasattr(env.task, "load_state_dict"):
+            env.task.load_state_dict(checkpoint.get("task_state", {}))
+
+
+def load_actor(run, env, checkpoint: str | None = None):
+    """The trained actor (rsl_rl model) of ``run`` for ``env``, in eval mode."""
+    from dataclasses import replace
+
+    ck = run.load_checkpoint(checkpoint)
+    cfg = replace(run.cfg.learner, num_envs=env.num_envs, num_mini_batches=1)
+    alg = make_ppo(env, cfg, env.device)
+    restore(alg, env, ck, rng=False)
+    alg.eval_mode()
+    actor = alg.get_policy()
+    actor.checkpoint_info = {"iteration": ck["iteration"], "env_steps": ck["env_steps"]}
+    return actor
+
+
+# ---------------------------------------------------------------------------------- train
+def _progress(row: dict, end_it: int | float, left_s: float) -> str:
+    def get(k):
+        return row.get(k, float("nan"))
+
+    left = "?" if not math.isfinite(left_s) else f"{int(left_s) // 60}m{int(left_s) % 60:02d}s"
+    return (
+        f"it {row['iteration']:>5}/{end_it} | steps {row['env_steps']:>11,} | "
+        f"{row['steps_per_s']:>6,.0f} sps | rew/step {row['reward']:7.3f} | "
+        f"ep rew {get('episode_reward'):8.1f} | ep len {get('episode_steps'):6.1f} | "
+        f"std {row['action_std']:.2f} | ETA {left}"
+    )
+
+
+def _setup_distributed(device: str) -> tuple[dict | None, str]:
+    """torch.distributed under torchrun (gloo on CPU, NCCL on CUDA); rsl_rl's multi-GPU cfg."""
+    from dexrl.runs.lifecycle import distributed_info
+
+    rank, local, world = distributed_info()
+    if world == 1:
+        return None, device
+    import torch.distributed as dist
+
+    if device.startswith("cuda"):
+        device = f"cuda:{local}"
+        torch.cuda.set_device(local)
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    return {"global_rank": rank, "local_rank": local, "world_size": world}, device
+
+
+def train(run, args) -> int:
+    """The PPO loop for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from dexrl.learners.logger import StepLogger
+    from dexrl.runs.lifecycle import distributed_info, sigterm_as_interrupt
+
+    cfg: Config = run.cfg.learner
+    rank, _, world = distributed_info()
+    backend = run.meta.get("backend", "cpu")
+    multi_gpu, device = _setup_distributed(run.meta.get("device", "cpu"))
+    threads = args.threads or max(1, (os.cpu_count() or 1) // world)
+    torch.set_num_threads(threads)
+    seed = run.seed + 1000 * rank  # each rank its own worlds
+    torch.manual_seed(seed)
+    env = make_env(run, cfg.num_envs, seed, threads=threads, backend=backend, device=device)
+    if hasattr(env.task, "desynchronise"):  # spread per-target clocks over the worlds
+        env.task.desynchronise(env.generator)
+    alg = make_ppo(env, cfg, device, multi_gpu)
+    it = env_steps = 0
+    if run.checkpoint_path().is_file():  # a resumed run
+        ck = run.load_checkpoint()
+        restore(alg, env, ck)
+        it, env_steps = ck["iteration"], ck["env_steps"]
+        env.reset()  # new episodes; the env's generator state was restored just above
+    if multi_gpu:
+        alg.broadcast_parameters()
+    lead = rank == 0
+    metrics = run.metrics() if lead else None
+    if metrics is not None:
+        metrics.truncate_after("iteration", it)
+    writer = SummaryWriter(str(run.dir / "tb"), purge_step=it + 1 if it else None) if lead else None
+    end_it = cfg.max_iterations if args.iterations is None else min(cfg.max_iterations, it + args.iterations)
+    end_steps = args.timesteps or math.inf
+    budget = args.minutes * 60 if args.minutes is not None else math.inf
+    if lead:
+        print(f"dexrl: training {run.task} on '{run.hand}' ({cfg.num_envs} envs × {world} "
+              f"process(es), {env.num_actions} actions, {backend}/{device}) → {run.dir}"
+              + (f" (resumed at iteration {it})" if it else ""), flush=True)  # fmt: skip
+    logger = StepLogger(env.num_envs, env.device)
+    t0, last = time.time(), 0.0
+    t_prev = float(metrics.rows[-1].get("time_s") or 0.0) if metrics and metrics.rows else 0.0
+    interrupted = False
+    obs = env.get_observations()
+    alg.train_mode()
+    with sigterm_as_interrupt():
+        try:
+            while it < end_it and env_steps < end_steps and time.time() - t0 + last <= budget:
+                ts = time.time()
+                with torch.inference_mode():
+                    for _ in range(cfg.num_steps_per_env):
+                        actions = alg.act(obs)
+                        obs, reward, done, extras = env.step(actions)
+                        # PPO sees scaled rewards (Config.reward_scale); logs stay unscaled
+                        alg.process_env_step(obs, reward * cfg.reward_scale, done, extras)
+                        logger.process_env_step(reward, done, extras)
+                    alg.compute_returns(obs)
+                losses = alg.update()
+                it += 1
+                env_steps += cfg.num_steps_per_env * env.num_envs * world
+                last = time.time() - ts
+                row = {"iteration": it, "env_steps": env_steps,
+                       "steps_per_s": cfg.num_steps_per_env * env.num_envs * world / last,
+                       **logger.summary()}  # fmt: skip
+                row.update({f"loss_{k}": float(v) for k, v in losses.items()})
+                row["learning_rate"] = alg.learning_rate
+                row["action_std"] = float(alg.get_policy().output_std.detach().mean())
+                row["time_s"] = t_prev + time.time() - t0
+                if hasattr(env.task, "curriculum"):
+                    row.update(env.task.curriculum(row))
+                if not lead:
+                    continue
+                metrics.log(row)
+                for k, v in row.items():
+                    if k != "iteration" and isinstance(v, float) and math.isfinite(v):
+                        writer.add_scalar(k, v, it)
+                state = checkpoint_state(alg, env, it, env_steps)
+                run.save_checkpoint(state)
+                if it % cfg.save_interval == 0:
+                    run.save_checkpoint(state, f"model_{it}")
+                if not args.quiet:
+                    left = min((end_it - it) * last, budget - (time.time() - t0))
+                    print(_progress(row, end_it, left), flush=True)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if lead and it > 0:
+                run.save_checkpoint(checkpoint_state(alg, env, it, env_steps))
+            if writer is not None:
+                writer.close()
+            env.close()
+    if lead:
+        print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
+              f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip
+    return 130 if interrupted else 0
+
+
+def export_main(target: str, argv: list[str]) -> int:
+    from dexrl.learners.rsl_export import export_main as _export
+
+    return _export(target, argv)

@@ -1,0 +1,269 @@
+"""One run lifecycle for every system: run folder, resolved config, atomic checkpoints, resume,
+SIGTERM, and the process group of data-parallel training.
+
+``dexrl train TASK`` parses the shared options (:func:`train_parser`), resolves the config
+(task preset + learner preset + ``--set``; :func:`resolve_config`), creates or reopens a
+:class:`Run`, and hands it to the task's learner (``dexrl.learners.<family>.train(run, args)``),
+which owns its loop. The learner writes checkpoints with :meth:`Run.save_checkpoint` (atomic)
+and reads them back with :meth:`Run.load_checkpoint`.
+
+``run.json`` holds the task, hand, seed, learner family, backend, device, world size and the
+*resolved* config (``config.task`` and ``config.learner``, as dicts), never raw ``--set``
+strings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dexrl import config as config_mod
+from dexrl import registry
+from dexrl.runs import common
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint or run folder that cannot be used (missing, corrupt, other task or hand)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What a run is trained with: the task's config and the learner's config."""
+
+    task: Any
+    learner: Any
+
+
+def learner_module(task: str):
+    from dexrl import learners
+
+    return learners.get(registry.get(task).learner)
+
+
+def resolve_config(task: str, preset_name: str, sets: list[str]) -> RunConfig:
+    """Task preset + learner preset of the same name, then ``--set`` items (errors list keys).
+
+    A key may be a full path (``task.scene.control_hz``, ``learner.num_envs``) or a unique
+    suffix of one (``control_hz``, ``num_envs``, ``weights.dist``)."""
+    task_presets = registry.presets(task)
+    learner = learner_module(task)
+    valid = sorted(set(task_presets) | set(learner.PRESETS))
+    if preset_name not in valid:
+        raise KeyError(f"unknown preset '{preset_name}' of {task}; valid presets: {', '.join(valid)}")
+    task_cfg = task_presets.get(preset_name, task_presets["paper"])
+    learner_cfg = learner.PRESETS.get(preset_name, learner.PRESETS["paper"])
+    return config_mod.apply_sets(RunConfig(task_cfg, learner_cfg), sets)
+
+
+def distributed_info() -> tuple[int, int, int]:
+    """(rank, local rank, world size) from torchrun's environment variables (1 process: 0, 0, 1)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+class Run:
+    """A run folder ``ROOT/TASK/NAME``: ``run.json``, ``metrics.csv``, ``tb/``, ``checkpoints/``,
+    and the outputs of the verbs (``eval/``, ``plots/``, ``videos/``, ``export/``)."""
+
+    def __init__(self, path: str | os.PathLike, meta: dict[str, Any], cfg: RunConfig) -> None:
+        self.dir = Path(path)
+        self.meta = meta
+        self.cfg = cfg
+
+    # ------------------------------------------------------------------------------ create
+    @classmethod
+    def create(cls, root, task: str, name: str | None, cfg: RunConfig, *, hand: str, seed: int,
+               preset: str, backend: str = "cpu", device: str = "cpu", world_size: int = 1,
+               write: bool = True) -> Run:  # fmt: skip
+        """A new run folder with its ``run.json`` (``write=False``: another rank writes it)."""
+        entry = registry.get(task)
+        extra = dict(
+            hand=hand, preset=preset, learner=entry.learner, backend=backend, device=device,
+            world_size=int(world_size),
+        )  # fmt: skip
+        config = {"task": config_mod.to_dict(cfg.task), "learner": config_mod.to_dict(cfg.learner)}
+        if write:
+            path = common.new_run_dir(root, task, name)
+            meta = common.write_run_meta(path, task, config, seed, **extra)
+        else:
+            path = Path(root) / task / (name or "rank-local")
+            meta = {"task": task, "seed": int(seed), "config": config, **extra}
+        return cls(path, meta, cfg)
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> Run:
+        """An existing run folder, its config typed again; clear errors for a bad folder."""
+        p = Path(path)
+        if not p.is_dir():
+            raise CheckpointError(f"run folder '{p}' does not exist")
+        try:
+            meta = common.read_run_meta(p)
+        except (FileNotFoundError, ValueError) as e:
+            raise CheckpointError(str(e)) from e
+        task = meta.get("task")
+        try:
+            entry = registry.get(task)
+        except KeyError as e:
+            raise CheckpointError(f"'{p}': {e.args[0]}") from e
+        conf = meta.get("config", {})
+        if "task" not in conf or "learner" not in conf:
+            raise CheckpointError(
+                f"'{p}' was written by an older dexrl (no config.task / config.learner in "
+                f"run.json); train it again"
+            )
+        try:
+            task_cfg = config_mod.from_dict(registry.load(entry.config), conf["task"])
+            learner_cfg = config_mod.from_dict(learner_module(task).Config, conf["learner"])
+        except (config_mod.ConfigError, TypeError, ValueError) as e:
+            raise CheckpointError(f"'{p}/run.json' does not fit this dexrl ({e})") from e
+        return cls(p, meta, RunConfig(task_cfg, learner_cfg))
+
+    # ------------------------------------------------------------------------------ fields
+    @property
+    def task(self) -> str:
+        return self.meta["task"]
+
+    @property
+    def hand(self) -> str:
+        return self.meta["hand"]
+
+    @property
+    def seed(self) -> int:
+        return int(self.meta["seed"])
+
+    @property
+    def name(self) -> str:
+        return self.dir.name
+
+    def metrics(self) -> common.MetricsCSV:
+        return common.MetricsCSV(self.dir / common.METRICS)
+
+    # ------------------------------------------------------------------------------ checkpoints
+    def checkpoint_path(self, name: str = "latest") -> Path:
+        return self.dir / "checkpoints" / f"{name}.pt"
+
+    def save_checkpoint(self, state: dict[str, Any], name: str = "latest") -> Path:
+        """``state`` (tensors, numbers, strings) written atomically, tagged with task and hand."""
+        path = self.checkpoint_path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tagged = {"format": CKPT_FORMAT, "task": self.task, "hand": self.hand, **state}
+        common.atomic_torch_save(tagged, path)
+        return path
+
+    def load_checkpoint(self, path: str | os.PathLike | None = None) -> dict[str, Any]:
+        """A checkpoint read with ``weights_only=True``; clear errors for bad or foreign files."""
+        return load_checkpoint(path or self.checkpoint_path(), self.task, self.hand)
+
+
+CKPT_FORMAT = "dexrl-checkpoint-v2"
+
+
+def load_checkpoint(path, task: str | None = None, hand: str | None = None) -> dict[str, Any]:
+    import torch
+
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(f"no checkpoint at '{p}'")
+    try:
+        ck = torch.load(p, weights_only=True, map_location="cpu")
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+        first = str(e).splitlines()[0][:200] if str(e) else ""
+        raise CheckpointError(
+            f"checkpoint '{p}' is corrupt or not a dexrl checkpoint ({type(e).__name__}: {first})"
+        ) from e
+    if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
+        raise CheckpointError(f"'{p}' is not a dexrl checkpoint (format {CKPT_FORMAT} expected)")
+    if task is not None and ck.get("task") != task:
+        raise CheckpointError(f"checkpoint '{p}' is of task '{ck.get('task')}', not '{task}'")
+    if hand is not None and ck.get("hand") != hand:
+        raise CheckpointError(f"checkpoint '{p}' is for hand '{ck.get('hand')}', not '{hand}'")
+    return ck
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt inside the block, so that a killed run checkpoints."""
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, _raise)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def train_parser(task: str) -> argparse.ArgumentParser:
+    """The options every ``dexrl train TASK`` takes (a learner may add its own)."""
+    entry = registry.get(task)
+    p = argparse.ArgumentParser(
+        prog=f"dexrl train {task}",
+        description=f"Train {entry.description} with the '{entry.learner}' learner.",
+    )
+    p.add_argument("--hand", default=None, help="hand name (`dexrl models list`)")
+    p.add_argument("--preset", default="cpu", help="named settings: paper | cpu (task + learner)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a setting by path or unique suffix, e.g. weights.dist=0")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iterations", type=int, default=None, help="iterations (updates) to run now")
+    p.add_argument("--timesteps", type=int, default=None, help="total env steps of the run")
+    p.add_argument("--minutes", type=float, default=None, help="wall-clock budget of this sitting")
+    p.add_argument("--run-dir", default="runs", help="root folder of runs")
+    p.add_argument("--name", default=None, help="run name (default: a time stamp)")
+    p.add_argument("--resume", default=None, metavar="RUN", help="continue this run folder")
+    p.add_argument("--backend", default="cpu", choices=["cpu", "warp"], help="physics backend")
+    p.add_argument("--device", default="cpu", help="torch device: cpu | cuda | cuda:i")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def open_or_create(task: str, args: argparse.Namespace) -> Run:
+    """The run of ``dexrl train``: reopened with ``--resume`` (no ``--set`` then), else new.
+
+    Under torchrun every rank builds the same config; rank 0 creates the folder."""
+    rank, _, world = distributed_info()
+    if args.resume:
+        if args.sets:
+            raise ValueError("--set cannot change a resumed run; start a new run instead")
+        run = Run.open(args.resume)
+        if run.task != task:
+            raise CheckpointError(f"'{args.resume}' is a run of task '{run.task}', not '{task}'")
+        return run
+    from dexrl.models import hands
+
+    hand = args.hand or registry.default_hand(task)
+    hands.get(hand)  # unknown hands refused before any work
+    cfg = resolve_config(task, args.preset, args.sets)
+    if world > 1 and args.name is None:
+        raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
+    return Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
+                      preset=args.preset, backend=args.backend, device=args.device,
+                      world_size=world, write=rank == 0)  # fmt: skip
+
+
+PRETRAINED_PREFIX = "pretrained:"
+
+
+def open_target(target: str | os.PathLike) -> tuple[Run, Path]:
+    """A run folder, or a shipped policy ``pretrained:NAME`` (its outputs then go to
+    ``runs/pretrained/NAME``): (run, folder for outputs)."""
+    t = str(target)
+    if t.startswith(PRETRAINED_PREFIX):
+        from dexrl import pretrained
+
+        name = t[len(PRETRAINED_PREFIX) :]
+        run = Run.open(pretrained.folder(name))
+        return run, Path("runs") / "pretrained" / name.replace("/", "-")
+    run = Run.open(t)
+    return run, run.dir
