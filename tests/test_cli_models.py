@@ -24,9 +24,9 @@ def test_models_export_unknown_hand(tmp_path):
         main(["models", "export", "--hand", "nope", str(tmp_path / "x.xml")])
 
 
-def test_unknown_task():
-    with pytest.raises(SystemExit, match="valid tasks"):
-        main(["train", "juggling"])
+def test_unknown_task(capsys):
+    assert main(["train", "juggling"]) == 2
+    assert "valid tasks" in capsys.readouterr().err
 
 
 def test_bench_random(capsys):

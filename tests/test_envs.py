@@ -4,6 +4,7 @@ import pytest
 import torch
 
 import dexrl  # noqa: F401  (registers the envs)
+from dexrl.envs.core import EndReason
 from dexrl.envs.reorient import ReorientVecEnv
 from dexrl.models import menagerie
 
@@ -50,7 +51,8 @@ def test_autoreset_only_ended_rows():
     env.sim.forward(torch.tensor([2]))
     _, _, done, ex = env.step(torch.zeros(4, env.num_actions))
     assert done.tolist() == [False, False, True, False]
-    assert ex["end_reason"][2] == 1 and ex["terminated"][2] and not ex["time_outs"][2]
+    assert ex["end_reason"][2] == EndReason.DROP and ex["terminated"][2]
+    assert not ex["time_outs"][2]
     assert env.task.episode_steps.tolist() == [2, 2, 0, 2]
     assert ex["final_obs"]["critic"].shape == (4, env.get_observations()["critic"].shape[1])
 
@@ -114,6 +116,18 @@ def test_gymnasium_single_env_checkers():
         assert k in info, k
     total = sum(info[f"reward/{k}"] for k in ("dist", "rot", "success", "drop", "timeout"))
     assert r == pytest.approx(total, rel=1e-5)
+
+
+def test_gymnasium_data_is_live():
+    # as in Gymnasium's MuJoCo envs: a reference held before step sees the new state
+    env = gym.make("dexrl/Reorient-v0", hand="shadow-like")
+    env.reset(seed=1)
+    data = env.unwrapped.data
+    before = data.qpos.copy()
+    env.step(env.action_space.sample())
+    assert env.unwrapped.data is data and not np.array_equal(before, data.qpos)
+    sim = env.unwrapped.batch_env.sim
+    np.testing.assert_array_equal(data.qpos, sim.qpos[0].numpy())
 
 
 def test_gymnasium_episode_end_reason():

@@ -1,4 +1,5 @@
-"""PPOConfig → rsl_rl wiring, and the pieces dexrl adds around rsl_rl's PPO maths."""
+"""rsl_rl PPO Config → rsl_rl wiring, the pieces dexrl adds around rsl_rl's PPO maths, and the
+loop's bookkeeping."""
 
 from __future__ import annotations
 
@@ -9,17 +10,30 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from dexrl.learners.ppo import PRESETS, PPOConfig, config_from_dict, make_ppo, preset, train_cfg
+from dexrl import config as config_mod
+from dexrl.learners.rsl_ppo import PRESETS, Config, make_ppo, train_cfg
+
+PPOConfig = Config
+
+
+def preset(name):
+    if name not in PRESETS:
+        raise KeyError(f"unknown preset '{name}'; valid presets: {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def config_from_dict(d):
+    return config_mod.from_dict(Config, d)
 
 
 def test_every_field_documented():
     import ast
     import inspect
 
-    import dexrl.learners.ppo as mod
+    import dexrl.learners.rsl_ppo as mod
 
     tree = ast.parse(inspect.getsource(mod))
-    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "PPOConfig")
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "Config")
     body = cls.body
     documented = {
         b.target.id
@@ -144,8 +158,8 @@ def test_eval_quota_is_unbiased():
             # env 0 ends every step (1-step episodes), env 1 every 5 steps
             done = torch.tensor([True, self.t % 5 == 0])
             ex = {
-                "final_consecutive_successes": torch.tensor([0.0, 3.0]),
-                "final_episode_steps": torch.tensor([1, 5]),
+                "final_metrics": {"consecutive_successes": torch.tensor([0.0, 3.0])},
+                "final_episode_length": torch.tensor([1, 5]),
                 "end_reason": torch.tensor([1, 2], dtype=torch.int8),
             }
             return TensorDict({}, batch_size=[2]), torch.zeros(2), done, ex
@@ -156,3 +170,27 @@ def test_eval_quota_is_unbiased():
     s = summarise(ep)
     assert s["episodes"] == 4 and s["ended_by_drop"] == 2 and s["ended_by_timeout"] == 2
     assert s["consecutive_successes"] == 1.5 and s["episode_steps"] == 3.0
+
+
+def test_step_logger_bookkeeping():
+    from dexrl.envs.core import EndReason
+    from dexrl.learners.logger import StepLogger
+
+    log = StepLogger(2)
+    for t in range(4):
+        done = torch.tensor([t == 1, t == 3])
+        extras = {
+            "log": {"reward/x": torch.tensor(1.0)},
+            "end_reason": torch.tensor([EndReason.DROP, EndReason.TIMEOUT], dtype=torch.int8),
+            "final_episode_length": torch.tensor([2, 4]),
+            "final_metrics": {"consecutive_successes": torch.tensor([1.0, 3.0])},
+        }
+        log.process_env_step(torch.tensor([1.0, 2.0]), done, extras)
+    s = log.summary()
+    assert s["reward"] == 1.5 and s["reward/x"] == 1.0 and s["episodes_ended"] == 2
+    assert s["episode_reward"] == (2.0 + 8.0) / 2 and s["episode_steps"] == 3.0
+    assert s["final/consecutive_successes"] == 2.0
+    assert s["ended_by_drop"] == 0.5 and s["ended_by_timeout"] == 0.5
+    # an iteration where nothing ended repeats the episode figures
+    log.process_env_step(torch.zeros(2), torch.tensor([False, False]), extras)
+    assert log.summary()["episode_reward"] == 5.0

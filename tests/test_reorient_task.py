@@ -3,6 +3,7 @@ import math
 import pytest
 import torch
 
+from dexrl.envs.core import EndReason
 from dexrl.envs.reorient import ReorientVecEnv
 from dexrl.models import hands
 from dexrl.tasks import rotations
@@ -71,7 +72,7 @@ def _env(**cfg):
 
 
 def _state(env, pos, quat):
-    st = env._state()
+    st = env.state()
     st.obj_pos = torch.tensor(pos, dtype=torch.float32).expand(4, 3).clone()
     st.obj_quat = torch.tensor(quat, dtype=torch.float32).expand(4, 4).clone()
     return st
@@ -85,7 +86,7 @@ def test_reward_terms_by_hand():
     q = _axis_angle([1, 0, 0], 1.0).float()
     st = _state(env, (tp + torch.tensor([0.03, 0.0, 0.04])).tolist(), q.tolist())
     terms, _ = t.reward_terms(st)
-    w = t.weights()
+    w = t.weights
     assert w["dist"] * terms["dist"][0].item() == pytest.approx(-10 * 0.05, rel=1e-5)
     assert terms["rot"][0].item() == pytest.approx(1 / (1.0 + 0.1), rel=1e-5)
     assert terms["success"][0].item() == 0
@@ -93,9 +94,10 @@ def test_reward_terms_by_hand():
     q = _axis_angle([0, 1, 0], 0.3).float()
     st = _state(env, tp.tolist(), q.tolist())
     t.steps_on_target[:] = 10
-    weighted, term, trunc, reason, metrics = t.evaluate(st, env.generator)
-    assert weighted["success"][0].item() == 250.0
-    assert weighted["rot"][0].item() == pytest.approx(1 / 0.4, rel=1e-4)
+    res = t.evaluate(st, env.generator)
+    term = res.terminated
+    assert t.weights["success"] * res.terms["success"][0].item() == 250.0
+    assert res.terms["rot"][0].item() == pytest.approx(1 / 0.4, rel=1e-4)
     assert (t.steps_on_target == 0).all() and (t.consecutive_successes == 1).all()
     assert not torch.allclose(t.target_quat[0], torch.tensor([1.0, 0, 0, 0]))
     assert not term.any()
@@ -107,39 +109,66 @@ def test_drop_and_timeout_terminate_with_penalties():
     t.target_quat[:] = torch.tensor([0.0, 1.0, 0, 0])  # 180° away: no success
     low = (t.start_z[0] - 0.11).item()
     st = _state(env, [0.0, 0.0, low], [1.0, 0, 0, 0])
-    weighted, term, trunc, reason, _ = t.evaluate(st, env.generator)
-    assert term.all() and (reason == 1).all() and weighted["drop"][0].item() == -50.0
-    assert weighted["timeout"][0].item() == 0.0  # a drop is not also a timeout
+    res = t.evaluate(st, env.generator)
+    assert res.terminated.all() and (res.reason == EndReason.DROP).all()
+    assert t.weights["drop"] * res.terms["drop"][0].item() == -50.0
+    assert res.terms["timeout"][0].item() == 0.0  # a drop is not also a timeout
     env = _env(steps_per_target=3)
     t = env.task
     t.target_quat[:] = torch.tensor([0.0, 1.0, 0, 0])
     st = _state(env, [0.0, 0.0, 0.03], [1.0, 0, 0, 0])
     for i in range(3):
-        weighted, term, trunc, reason, _ = t.evaluate(st, env.generator)
-        assert term.all() == (i == 2)
-    assert (reason == 2).all() and weighted["timeout"][0].item() == -25.0
+        res = t.evaluate(st, env.generator)
+        assert res.terminated.all() == (i == 2)
+    assert (res.reason == EndReason.TIMEOUT).all()
+    assert t.weights["timeout"] * res.terms["timeout"][0].item() == -25.0
 
 
-def test_w_dist_zero_is_the_ablation():
-    env = _env(w_dist=0.0)
+def test_dist_weight_zero_is_the_ablation():
+    w = dict(ReorientConfig().weights, dist=0.0)
+    env = _env(weights=w)
     st = _state(env, [0.1, 0.1, 0.1], [1.0, 0, 0, 0])
-    weighted, *_ = env.task.evaluate(st, env.generator)
-    assert (weighted["dist"] == 0).all()
+    res = env.task.evaluate(st, env.generator)
+    assert (res.terms["dist"] < 0).all() and env.task.weights["dist"] == 0.0
+    # through the env: the weighted term is 0
+    _, _, _, extras = env.step(torch.zeros(4, env.num_actions))
+    assert (extras["reward_terms"]["dist"] == 0).all()
 
 
 def test_reset_posture_rule():
     env = _env()
     t = env.task
-    q = t.sample_reset(torch.arange(4), torch.Generator().manual_seed(1))["joint_pos"]
+    init = t.sample_reset(torch.arange(4), torch.Generator().manual_seed(1))
+    q = init.qpos[:, : t.joint_lo.numel()]
     # q = κ·[q_min + ε(q_max − q_min)] with ε in [0, 1], κ = 0.2 (followers from drivers)
-    lo = 0.2 * torch.minimum(t.joint_lo, t.joint_hi)
+    lo = torch.maximum(0.2 * t.joint_lo, t.joint_lo)  # κ·q_min clipped to the range (erratum)
     hi = 0.2 * t.joint_hi
     assert (q >= lo - 1e-6).all() and (q <= hi + 1e-6).all()
+    assert (q >= t.joint_lo - 1e-6).all()
+
+
+def test_grasp_reset_and_relative_actions():
+    env = _env(reset_posture="grasp", action_mode="relative")
+    t = env.task
+    init = t.sample_reset(torch.arange(4), torch.Generator().manual_seed(1))
+    span = t.ctrl_hi - t.ctrl_lo
+    assert (init.ctrl - t.grasp_ctrl).abs().le(0.1 * span + 1e-6).all()
+    # the cube starts at the target position (± 0.01 m)
+    pos = init.qpos[:, t.joint_lo.numel() : t.joint_lo.numel() + 3]
+    assert (pos - t.target_pos).abs().max() <= 0.01 + 1e-6
+    before = t.ctrl.clone()
+    after = t.action_to_ctrl(torch.ones(4, t.num_actions))
+    step = torch.minimum(before + 1 / 24, t.ctrl_hi) - before
+    assert torch.allclose(after - before, step, atol=1e-6)
 
 
 def test_bad_config_is_refused():
-    with pytest.raises(ValueError, match="w_dist"):
-        ReorientConfig(w_dist=-10)
+    with pytest.raises(ValueError, match="weights"):
+        ReorientConfig(weights=dict(ReorientConfig().weights, dist=-10))
+    with pytest.raises(ValueError, match="weights must name"):
+        ReorientConfig(weights={"dist": 1.0})
+    with pytest.raises(ValueError, match="action_mode"):
+        ReorientConfig(action_mode="torque")
     with pytest.raises(ValueError, match="action_ema"):
         ReorientConfig(action_ema=0)
 
@@ -153,8 +182,12 @@ def test_target_curriculum_draws_near_targets_and_widens():
     cur = rotations.random_quat(64, g, dtype=torch.float32)
     ang = rotations.quat_angle(t.sample_targets(cur, g), cur)
     assert (ang >= 0.45 - 1e-4).all() and (ang <= 0.8 + 1e-4).all()
-    assert t.update_curriculum(0.1) == pytest.approx(0.8)  # too few reached: unchanged
-    assert t.update_curriculum(0.9) == pytest.approx(1.0)
+    few = {"metrics/targets_reached": 0.01, "metrics/targets_failed": 0.09}
+    assert t.curriculum(few)["target_max_angle"] == pytest.approx(0.8)  # unchanged
+    many = {"metrics/targets_reached": 0.09, "metrics/targets_failed": 0.01}
+    out = t.curriculum(many)
+    assert out["target_max_angle"] == pytest.approx(1.0) and out["targets_reached"] == 0.9
+    assert t.state_dict() == {"target_max_angle": pytest.approx(1.0)}
     t.target_max_angle = math.pi  # the protocol: uniform on SO(3)
     ang = rotations.quat_angle(t.sample_targets(cur, g), cur)
     assert ang.mean().item() == pytest.approx(math.pi / 2 + 2 / math.pi, abs=0.25)

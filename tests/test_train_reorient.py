@@ -41,17 +41,17 @@ def run(tmp_path_factory):
 def test_run_folder(run):
     meta = json.loads((run / "run.json").read_text())
     assert meta["task"] == "reorient" and meta["hand"] == "shadow-like" and meta["seed"] == 3
-    assert meta["config"]["ppo"]["num_envs"] == 4
-    assert meta["config"]["env"]["w_dist"] == 10.0
+    assert meta["config"]["learner"]["num_envs"] == 4
+    assert meta["config"]["task"]["weights"]["dist"] == 10.0
+    assert meta["backend"] == "cpu" and meta["device"] == "cpu" and meta["world_size"] == 1
     assert "git_commit" in meta and "dexrl_version" in meta
     assert (run / "checkpoints" / "latest.pt").is_file()
     assert (run / "checkpoints" / "model_2.pt").is_file()
     assert list((run / "tb").glob("events.*"))
     rows = _rows(run)
     assert [int(float(r["iteration"])) for r in rows] == [1, 2]
-    assert {"env_steps", "reward", "consecutive_successes", "loss_value", "steps_per_s"} <= set(
-        rows[0]
-    )
+    assert {"env_steps", "reward", "loss_value", "steps_per_s", "targets_reached"} <= set(rows[0])
+    assert "reward/rot" in rows[0] and "metrics/angle_to_target" in rows[0]
     ck = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
     assert ck["iteration"] == 2 and ck["env_steps"] == 2 * 4 * 6
     assert "actor_state_dict" in ck and "optimizer_state_dict" in ck
@@ -84,7 +84,7 @@ def test_resume_eval_plot_export(run, capsys):
     assert "with target position" in capsys.readouterr().out
     # plot
     assert main(["plot", str(run), str(run)]) == 0
-    for f in ("curve_reward.png", "curve_consecutive_successes.png", "kde_trained.png"):
+    for f in ("curve_reward.png", "curve_targets_reached.png", "kde_trained.png"):
         assert (run / "plots" / f).stat().st_size > 1000
     # export, with the equivalence check run by export itself
     assert main(["export", str(run)]) == 0
@@ -120,7 +120,7 @@ def test_corrupt_checkpoint_refused(run, tmp_path, capsys):
 
 
 def test_foreign_checkpoint_refused(run, tmp_path, capsys):
-    from dexrl.runs.reorient import CheckpointError, load_checkpoint
+    from dexrl.runs.lifecycle import CheckpointError, load_checkpoint
 
     with pytest.raises(CheckpointError, match="hand 'shadow-like', not 'svh-like'"):
         load_checkpoint(run / "checkpoints" / "latest.pt", hand="svh-like")
@@ -128,15 +128,16 @@ def test_foreign_checkpoint_refused(run, tmp_path, capsys):
     ck["task"] = "pen-spin"
     torch.save(ck, tmp_path / "x.pt")
     with pytest.raises(CheckpointError, match="task 'pen-spin'"):
-        load_checkpoint(tmp_path / "x.pt")
+        load_checkpoint(tmp_path / "x.pt", task="reorient")
 
 
 @pytest.mark.parametrize(
     "bad, msg",
     [
         ("nonsense=1", "unknown --set key 'nonsense'"),
-        ("learning_rate=fast", "bad value for learning_rate"),
-        ("w_dist=-1", "w_dist"),
+        ("learning_rate=fast", "bad value for learner.learning_rate"),
+        ("weights.dist=-1", "weights"),
+        ("dist=x", "bad value for task.weights.dist"),
         ("rnn_type=transformer", "rnn_type"),
         ("noequals", "key=value"),
     ],
@@ -147,24 +148,25 @@ def test_bad_set_refused(tmp_path, capsys, bad, msg):
     err = capsys.readouterr().err
     assert msg in err
     if "unknown" in msg:
-        assert "valid keys:" in err and "w_dist" in err and "num_envs" in err
+        assert "valid keys:" in err and "task.weights.dist" in err and "learner.num_envs" in err
     assert not (tmp_path / "reorient").exists()  # refused before any work
 
 
 def test_set_parses_types():
-    from dexrl.learners.ppo import preset
-    from dexrl.runs.reorient import apply_sets
-    from dexrl.tasks.reorient import ReorientConfig
+    from dexrl.runs.lifecycle import resolve_config
 
-    p, e = apply_sets(
-        preset("cpu"),
-        ReorientConfig(),
-        ["w_dist=0", "critic_rnn=true", "actor_hidden_dims=64,32", "scene.control_hz=15",
-         "target_position=(0.0,0.01,0.06)", "num_envs=16"],
+    cfg = resolve_config(
+        "reorient",
+        "cpu",
+        ["weights.dist=0", "critic_rnn=true", "actor_hidden_dims=64,32", "scene.control_hz=15",
+         "target_position=(0.0,0.01,0.06)", "learner.num_envs=16", "action_mode=relative"],
     )  # fmt: skip
-    assert e.w_dist == 0.0 and p.critic_rnn is True and p.actor_hidden_dims == (64, 32)
+    e, p = cfg.task, cfg.learner
+    assert e.weights["dist"] == 0.0 and e.weights["rot"] == 1.0
+    assert p.critic_rnn is True and p.actor_hidden_dims == (64, 32)
     assert e.scene.control_hz == 15.0 and e.target_position == (0.0, 0.01, 0.06)
-    assert p.num_envs == 16
+    assert p.num_envs == 16 and e.action_mode == "relative"
+    assert e.target_max_angle < 1  # the cpu task preset's curriculum
 
 
 def test_sigterm_saves_checkpoint(tmp_path):
@@ -193,17 +195,20 @@ def test_sigterm_saves_checkpoint(tmp_path):
 
 def test_eval_uses_uniform_targets_whatever_the_training_curriculum(tmp_path):
     """A cpu-preset run trains on near targets; evaluating it must not inherit them."""
-    from dexrl.runs import reorient as runner
+    from dexrl.learners import rsl_ppo
+    from dexrl.runs.lifecycle import Run
+    from dexrl.tasks.reorient import ReorientConfig
 
     root = tmp_path / "runs"
     rc = main(["train", "reorient", "--run-dir", str(root), "--name", "c", "--iterations", "1",
                "--quiet", "--preset", "cpu", *TINY])  # fmt: skip
     assert rc == 0
-    run = root / "reorient" / "c"
-    meta, ppo_cfg, env_cfg, ck = runner.load_run(run)
-    assert env_cfg.target_max_angle < 3 and ck["target_max_angle"] < 3  # a curriculum run
-    env = runner._make_env(meta["hand"], runner.ReorientConfig(), 2, 0, 1)
-    runner.policy_for(env, ppo_cfg, ck)
+    run = Run.open(root / "reorient" / "c")
+    ck = run.load_checkpoint()
+    assert run.cfg.task.target_max_angle < 3  # a curriculum run
+    assert ck["task_state"]["target_max_angle"] < 3
+    env = rsl_ppo.make_env(run, 2, 0, threads=1, task_cfg=ReorientConfig())
+    rsl_ppo.load_actor(run, env)
     assert env.task.target_max_angle == pytest.approx(math.pi)
 
 
@@ -214,3 +219,20 @@ def test_eval_near_targets_option(run, capsys):
                "--num-envs", "2", "--threads", "1"])  # fmt: skip
     assert rc == 0
     assert "not the paper's protocol" in (run / "eval" / "trained_near0.80.md").read_text()
+
+
+def test_every_verb_answers_help(capsys):
+    for verb in ("train", "eval", "plot", "play", "export"):
+        assert main([verb, "--help"]) == 0
+        assert "usage: dexrl" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        main(["train", "reorient", "--help"])
+    assert e.value.code == 0
+    assert main(["train", "nope"]) == 2
+    assert "valid tasks: reorient, pen-spin" in capsys.readouterr().err
+
+
+def test_eval_help_of_a_run(run, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["eval", str(run), "--help"])
+    assert e.value.code == 0 and "--target-max-angle" in capsys.readouterr().out

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+
 def _models(argv: list[str]) -> int:
     from dexrl.models import cli_models
 

@@ -108,7 +108,10 @@ def _info(env: BatchEnv, extras: dict | None, rows) -> dict[str, Any]:
         out[k] = v.detach().cpu().numpy().copy() if isinstance(v, torch.Tensor) else np.array(v)
     if isinstance(rows, int):  # one world: plain scalars and [3]/[4] vectors
         out = {k: (v[0] if k == "end_reason" else v) for k, v in out.items()}
-        out = {k: (v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else v) for k, v in out.items()}
+        out = {
+            k: (v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else v)
+            for k, v in out.items()
+        }
     return out
 
 

@@ -313,7 +313,11 @@ def train(run, args) -> int:
     if metrics is not None:
         metrics.truncate_after("iteration", it)
     writer = SummaryWriter(str(run.dir / "tb"), purge_step=it + 1 if it else None) if lead else None
-    end_it = cfg.max_iterations if args.iterations is None else min(cfg.max_iterations, it + args.iterations)
+    end_it = (
+        cfg.max_iterations
+        if args.iterations is None
+        else min(cfg.max_iterations, it + args.iterations)
+    )
     end_steps = args.timesteps or math.inf
     budget = args.minutes * 60 if args.minutes is not None else math.inf
     if lead:

@@ -7,8 +7,8 @@ so in every scene x is the hand's transverse axis (little → thumb), y its long
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -73,6 +73,78 @@ def _strip_prefix(spec: mujoco.MjSpec, prefix: str) -> None:
                         setattr(el, f, [n.removeprefix(prefix) for n in names])
 
 
+# what a tendon holds besides its name and path: every settable attribute of MjsTendon
+_TENDON_ATTRS = tuple(
+    k
+    for k, d in vars(mujoco.MjsTendon).items()
+    if isinstance(d, property) and d.fset is not None and k != "name"
+)
+
+
+def _tendon_path(tendon: mujoco.MjsTendon, prefix: str) -> list[tuple]:
+    """A tendon's wraps as (kind, target name without ``prefix``, parameter)."""
+    path = []
+    for w in tendon.path:
+        target = w.target
+        if isinstance(target, mujoco.MjsJoint):
+            path.append(("joint", target.name.removeprefix(prefix), w.coef))
+        elif isinstance(target, mujoco.MjsSite):
+            path.append(("site", target.name.removeprefix(prefix), None))
+        elif isinstance(target, mujoco.MjsGeom):
+            side = w.sidesite.name.removeprefix(prefix) if w.sidesite is not None else ""
+            path.append(("geom", target.name.removeprefix(prefix), side))
+        elif w.type == mujoco.mjtWrap.mjWRAP_PULLEY:
+            path.append(("pulley", "", w.divisor))
+        else:
+            raise ValueError(f"tendon '{tendon.name}': cannot copy a wrap of type {w.type}")
+    return path
+
+
+def _replace_tendon(spec: mujoco.MjSpec, old: mujoco.MjsTendon, path: list[tuple]) -> None:
+    """Replace ``old`` by a copy (same attributes and default class) whose path is ``path``.
+
+    A wrap's target is a name fixed when the wrap is made (MjsWrap has no setter), so the
+    tendons of an attached spec still name the prefixed joints and sites: they are made anew.
+    """
+    new = spec.add_tendon(default=old.default())
+    for k in _TENDON_ATTRS:
+        setattr(new, k, getattr(old, k))
+    name = old.name
+    spec.delete(old)
+    new.name = name
+    for kind, target, prm in path:
+        if kind == "joint":
+            new.wrap_joint(target, prm)
+        elif kind == "site":
+            new.wrap_site(target)
+        elif kind == "geom":
+            new.wrap_geom(target, prm)
+        else:
+            new.wrap_pulley(prm)
+
+
+def _absolute_asset_files(spec: mujoco.MjSpec) -> None:
+    """Point ``spec``'s mesh, height-field, skin and texture files at absolute paths.
+
+    Attached into a scene, a Menagerie hand's assets still compile (MuJoCo remembers the
+    hand's folders), but the scene's XML would name them relative to the scene file
+    (``file="forearm_0.obj"``) and not load. A file is only rewritten where it is found on disk.
+    """
+    base = Path(spec.modelfiledir or ".")
+    for kinds, folder in (
+        (("meshes", "hfields", "skins"), spec.compiler.meshdir),
+        (("textures",), spec.compiler.texturedir),
+    ):
+        for kind in kinds:
+            for el in getattr(spec, kind):
+                if not el.file or Path(el.file).is_absolute():
+                    continue
+                name = Path(el.file).name if spec.strippath else el.file
+                path = (base / (folder or "") / name).resolve()
+                if path.is_file():
+                    el.file = str(path)
+
+
 def attach_hand(
     scene: mujoco.MjSpec,
     hand: HandSpec,
@@ -84,15 +156,16 @@ def attach_hand(
 
     The hand's elements keep their own names (those of the HandSpec), with no MuJoCo warning:
     an attach with an empty prefix prints "Attaching a spec with an empty prefix ..." on every
-    call, so the hand is attached under the prefix ``"<hand name>/"`` and the prefix is then
-    removed again from the names of its elements and from every reference to them. Only the
-    hand's default classes keep it (``shadow_hand/right_hand``, ``shadow-like/main``, ...):
-    unprefixed, the hand's ``main`` class would clash with the scene's own in the exported XML
-    (what MuJoCo's warning is about); class names are not part of the compiled model.
+    call, so the hand is attached under the prefix ``"<hand name>/"``, which is then removed
+    again from the names of its elements and from every reference to them (its tendons, whose
+    wrap targets cannot be renamed, are made anew). Only the hand's default classes keep it
+    (``shadow_hand/right_hand``, ``shadow-like/main``, ...): unprefixed, the hand's ``main``
+    class would clash with the scene's own in the exported XML (what MuJoCo's warning is
+    about); class names are not part of the compiled model.
 
-    The scene's ``option``, ``visual`` and ``statistic`` are the scene's, as before: the hand's
-    (e.g. Shadow's elliptic cones) are set to the scene's before the attach, which would keep
-    the parent's values anyway, so that it reports no conflict either.
+    The scene's ``option``, ``visual`` and ``statistic`` stay the scene's, as before (Shadow's
+    elliptic cones, say, are not carried over): the hand's are set to the scene's before the
+    attach, which keeps the parent's values anyway, so that it reports no conflict either.
     """
     hspec = hand.mjspec()
     p, r = hands_mod.palm_pose(hspec, hand.palm_site)
@@ -103,12 +176,18 @@ def attach_hand(
     r_root = r_des @ r.T
     p_root = np.asarray(palm_pos) - r_root @ p
     frame = scene.worldbody.add_frame(pos=list(p_root), quat=list(_mat2quat(r_root)))
+    _absolute_asset_files(hspec)
     hspec.option = scene.option
     hspec.visual = scene.visual
     hspec.stat = scene.stat
     prefix = f"{hand.name}/"
+    n_tendons = len(scene.tendons)
     scene.attach(hspec, frame=frame, prefix=prefix)
+    tendons = scene.tendons[n_tendons:]
+    paths = [_tendon_path(t, prefix) for t in tendons]
     _strip_prefix(scene, prefix)
+    for t, path in zip(tendons, paths, strict=True):
+        _replace_tendon(scene, t, path)
 
 
 def add_touch_sensors(scene: mujoco.MjSpec, hand: HandSpec, radius: float = 0.016) -> list[str]:
@@ -198,7 +277,6 @@ def reorient_scene(hand: HandSpec, cfg: ReorientSceneConfig | None = None) -> mu
 
 
 def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
-    """Compile a scene, quiet about the unprefixed attach (see :func:`attach_hand`)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        return spec.compile()
+    """Compile a scene. :func:`attach_hand` leaves MuJoCo nothing to warn about, so no warning
+    is filtered here: one that shows up is news."""
+    return spec.compile()

@@ -54,7 +54,9 @@ def resolve_config(task: str, preset_name: str, sets: list[str]) -> RunConfig:
     learner = learner_module(task)
     valid = sorted(set(task_presets) | set(learner.PRESETS))
     if preset_name not in valid:
-        raise KeyError(f"unknown preset '{preset_name}' of {task}; valid presets: {', '.join(valid)}")
+        raise KeyError(
+            f"unknown preset '{preset_name}' of {task}; valid presets: {', '.join(valid)}"
+        )
     task_cfg = task_presets.get(preset_name, task_presets["paper"])
     learner_cfg = learner.PRESETS.get(preset_name, learner.PRESETS["paper"])
     return config_mod.apply_sets(RunConfig(task_cfg, learner_cfg), sets)

@@ -258,6 +258,15 @@ class ReorientTask:
             touch=sim.sensordata.float()[:, self.touch_adr],
         )
 
+    def info(self, st: ReorientState) -> dict[str, torch.Tensor]:
+        """Per-world Gymnasium ``info``: object and target poses (palm = world frame, wxyz)."""
+        return {
+            "object_pos": st.obj_pos,
+            "object_quat": st.obj_quat,
+            "target_pos": self.target_pos.expand(self.num_envs, 3),
+            "target_quat": self.target_quat,
+        }
+
     def mocap(self) -> dict[int, tuple[torch.Tensor, torch.Tensor]]:
         """The target marker: mocap id → (pos [N, 3], quat [N, 4])."""
         return {self.target_mocap: (self.target_pos.expand(self.num_envs, 3), self.target_quat)}
