@@ -236,3 +236,43 @@ def test_eval_help_of_a_run(run, capsys):
     with pytest.raises(SystemExit) as e:
         main(["eval", str(run), "--help"])
     assert e.value.code == 0 and "--target-max-angle" in capsys.readouterr().out
+
+
+def test_train_on_warp_backend(tmp_path):
+    pytest.importorskip("mujoco_warp", reason="the warp extra is not installed")
+    root = tmp_path / "runs"
+    rc = main(["train", "reorient", "--hand", "svh-like", "--run-dir", str(root), "--name", "w",
+               "--iterations", "2", "--quiet", "--backend", "warp", "--device", "cpu", *TINY])  # fmt: skip
+    assert rc == 0
+    run = root / "reorient" / "w"
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["backend"] == "warp" and meta["device"] == "cpu"
+    assert [int(float(r["iteration"])) for r in _rows(run)] == [1, 2]
+
+
+def test_cpu_backend_refuses_cuda(tmp_path, capsys):
+    rc = main(["train", "reorient", "--run-dir", str(tmp_path), "--device", "cuda", *TINY])
+    assert rc == 2
+    assert "cuda" in capsys.readouterr().err.lower()
+
+
+def test_torchrun_two_processes(tmp_path):
+    """Data-parallel training with 2 CPU processes (gloo): one run folder, rank 0 writes it."""
+    import os
+    import subprocess
+    import sys
+
+    root = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
+           "-m", "dexrl", "train", "reorient", "--run-dir", str(root), "--name", "d",
+           "--iterations", "2", *TINY]  # fmt: skip
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "actor weights identical on all 2 processes" in out.stdout
+    run = root / "reorient" / "d"
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["world_size"] == 2
+    rows = _rows(run)
+    assert [float(r["env_steps"]) for r in rows] == [48.0, 96.0]  # 4 envs × 6 steps × 2 ranks
+    assert sorted(p.name for p in (root / "reorient").iterdir()) == ["d"]

@@ -3,7 +3,7 @@
 A **task** (``dexrl.tasks.*``) is a small class of batched torch maths over N worlds; it never
 steps the simulator. It provides:
 
-- ``scene(hand, cfg) -> MjSpec`` (a static method or a module function named in the registry),
+- ``scene(hand, cfg) -> MjSpec`` (a static method; ``BatchEnv(scene_fn=...)`` can replace it),
 - ``__init__(hand, sim, num_envs, cfg, device)``: names become index tensors through
   :meth:`dexrl.sim.base.Sim.name2id` (a missing name is an error, never a silent −1),
 - ``sample_reset(ids, generator) -> Reset``: the initial state of rows ``ids``,
@@ -25,8 +25,6 @@ synchronisation per step). The rsl_rl ``VecEnv`` and the Gymnasium ``Env`` / ``V
 
 from __future__ import annotations
 
-import enum
-from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
@@ -35,51 +33,9 @@ import torch
 
 from dexrl import sim as sim_mod
 from dexrl.models import scenes
+from dexrl.tasks.base import END_REASONS, EndReason, Reset, StepResult
 
-
-class EndReason(enum.IntEnum):
-    """Why an episode ended (``extras["end_reason"]``, int8 [N]); RUNNING while it goes on."""
-
-    RUNNING = 0
-    DROP = 1
-    TIMEOUT = 2
-    """A per-target or per-attempt time allowance ran out (a termination, unlike TIME_LIMIT)."""
-    FINISHED = 3
-    """The task's goal was met (e.g. 50 consecutive successes)."""
-    TIME_LIMIT = 4
-    """The episode length limit (a truncation: learners bootstrap)."""
-    SUCCESS = 5
-    """A success that ends the episode (pen spinning)."""
-    UNSTABLE = 6
-    """The physics blew up; the world was reset (a truncation)."""
-
-
-END_REASONS = tuple(r.name.lower() for r in EndReason)
-
-
-@dataclass
-class Reset:
-    """Initial state of the rows being reset: qpos columns and values, ctrl, optional qvel."""
-
-    qpos_cols: torch.Tensor
-    """[K] long: qpos addresses written."""
-    qpos: torch.Tensor
-    """[n, K] values for them."""
-    ctrl: torch.Tensor
-    """[n, nu]."""
-    qvel: torch.Tensor | None = None
-    """[n, nv] or None (zero)."""
-
-
-@dataclass
-class StepResult:
-    """What :meth:`Task.evaluate` returns for one control step (all [N])."""
-
-    terms: dict[str, torch.Tensor]
-    terminated: torch.Tensor
-    truncated: torch.Tensor
-    reason: torch.Tensor
-    metrics: dict[str, torch.Tensor] = field(default_factory=dict)
+__all__ = ["END_REASONS", "BatchEnv", "EndReason", "Reset", "StepResult", "check_num_envs"]
 
 
 def check_num_envs(num_envs: Any) -> int:

@@ -1,9 +1,11 @@
 """Learner families, one module each; every module owns its training loop.
 
 A learner module provides ``Config`` (a frozen dataclass), ``PRESETS`` (named configs, at least
-``paper``), ``train(run, args) -> int`` (the loop: rollouts, updates, logging, checkpoints,
-resume), ``load_actor(run_or_pretrained, env, checkpoint=None)`` (a deterministic actor for
-evaluation) and ``export(...)`` where it can. See docs/architecture.md.
+``paper``), optionally ``train_parser(task)`` (extra ``dexrl train`` options), ``train(run,
+args) -> int`` (the loop: rollouts, updates, logging, checkpoints, resume), ``load_actor(run,
+env, checkpoint=None)`` (a deterministic actor for evaluation; ``run`` is a
+:class:`dexrl.runs.lifecycle.Run`, also for shipped policies) and ``export_main(run, out_dir,
+argv)`` for ``dexrl export``. See docs/architecture.md.
 """
 
 from __future__ import annotations

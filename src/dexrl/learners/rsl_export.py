@@ -16,16 +16,16 @@ import numpy as np
 import torch
 
 from dexrl.learners import rsl_ppo
-from dexrl.runs.lifecycle import CheckpointError, open_target
+from dexrl.runtime import CheckpointError
 
 
-def export_main(target: str, argv: list[str]) -> int:
+def export_main(run, out_dir: Path, argv: list[str]) -> int:
+    """``run``: an opened run (or shipped policy); files go to ``out_dir/export``."""
     p = argparse.ArgumentParser(prog="dexrl export RUN", description="ONNX + TorchScript policy")
     p.add_argument("--out", default=None, help="folder (default: RUN/export)")
     p.add_argument("--no-check", action="store_true", help="skip the equivalence check")
     args = p.parse_args(argv)
     try:
-        run, out_dir = open_target(target)
         env = rsl_ppo.make_env(run, 1, 42, threads=1)
         model = rsl_ppo.load_actor(run, env)
     except CheckpointError as e:

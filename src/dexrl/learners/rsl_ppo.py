@@ -219,8 +219,8 @@ def checkpoint_state(alg: PPO, env, iteration: int, env_steps: int) -> dict:
     }
 
 
-def restore(alg: PPO, env, checkpoint: dict, rng: bool = True) -> None:
-    from dexrl.runs.lifecycle import CheckpointError
+def restore(alg: PPO, env, checkpoint: dict, rng: bool = True, task_state: bool = True) -> None:
+    from dexrl.runtime import CheckpointError
 
     try:
         alg.load(checkpoint, {"actor": True, "critic": True, "optimizer": True}, strict=True)
@@ -232,8 +232,8 @@ def restore(alg: PPO, env, checkpoint: dict, rng: bool = True) -> None:
     if rng:
         torch.set_rng_state(checkpoint["rng"]["torch"])
         env.generator.set_state(checkpoint["rng"]["env"].to(env.generator.device))
-        if hasattr(env.task, "load_state_dict"):
-            env.task.load_state_dict(checkpoint.get("task_state", {}))
+    if task_state and hasattr(env.task, "load_state_dict"):
+        env.task.load_state_dict(checkpoint.get("task_state", {}))
 
 
 def load_actor(run, env, checkpoint: str | None = None):
@@ -243,7 +243,7 @@ def load_actor(run, env, checkpoint: str | None = None):
     ck = run.load_checkpoint(checkpoint)
     cfg = replace(run.cfg.learner, num_envs=env.num_envs, num_mini_batches=1)
     alg = make_ppo(env, cfg, env.device)
-    restore(alg, env, ck, rng=False)
+    restore(alg, env, ck, rng=False, task_state=False)
     alg.eval_mode()
     actor = alg.get_policy()
     actor.checkpoint_info = {"iteration": ck["iteration"], "env_steps": ck["env_steps"]}
@@ -266,7 +266,7 @@ def _progress(row: dict, end_it: int | float, left_s: float) -> str:
 
 def _setup_distributed(device: str) -> tuple[dict | None, str]:
     """torch.distributed under torchrun (gloo on CPU, NCCL on CUDA); rsl_rl's multi-GPU cfg."""
-    from dexrl.runs.lifecycle import distributed_info
+    from dexrl.runtime import distributed_info
 
     rank, local, world = distributed_info()
     if world == 1:
@@ -281,12 +281,26 @@ def _setup_distributed(device: str) -> tuple[dict | None, str]:
     return {"global_rank": rank, "local_rank": local, "world_size": world}, device
 
 
+def _check_in_sync(alg: PPO, lead: bool, world: int) -> None:
+    """Data-parallel ranks must hold the same weights after training (gradients averaged)."""
+    import torch.distributed as dist
+
+    total = sum(p.detach().double().sum() for p in alg.actor.parameters())
+    lo, hi = total.clone(), total.clone()
+    dist.all_reduce(lo, op=dist.ReduceOp.MIN)
+    dist.all_reduce(hi, op=dist.ReduceOp.MAX)
+    if float(hi - lo) > 1e-6 * max(1.0, abs(float(total))):
+        raise RuntimeError(f"ranks diverged: actor weight sums span [{float(lo)}, {float(hi)}]")
+    if lead:
+        print(f"dexrl: actor weights identical on all {world} processes", flush=True)
+
+
 def train(run, args) -> int:
     """The PPO loop for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
     from torch.utils.tensorboard import SummaryWriter
 
     from dexrl.learners.logger import StepLogger
-    from dexrl.runs.lifecycle import distributed_info, sigterm_as_interrupt
+    from dexrl.runtime import distributed_info, sigterm_as_interrupt
 
     cfg: Config = run.cfg.learner
     rank, _, world = distributed_info()
@@ -303,8 +317,12 @@ def train(run, args) -> int:
     it = env_steps = 0
     if run.checkpoint_path().is_file():  # a resumed run
         ck = run.load_checkpoint()
-        restore(alg, env, ck)
         it, env_steps = ck["iteration"], ck["env_steps"]
+        # rank 0 saved its RNG states; the other ranks draw their own worlds again
+        restore(alg, env, ck, rng=rank == 0)
+        if rank > 0:
+            torch.manual_seed(seed + it)
+            env.seed(seed + it)
         env.reset()  # new episodes; the env's generator state was restored just above
     if multi_gpu:
         alg.broadcast_parameters()
@@ -376,13 +394,16 @@ def train(run, args) -> int:
             if writer is not None:
                 writer.close()
             env.close()
+    if multi_gpu and not interrupted:
+        _check_in_sync(alg, lead, world)
     if lead:
         print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
               f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip
     return 130 if interrupted else 0
 
 
-def export_main(target: str, argv: list[str]) -> int:
+def export_main(run, out_dir, argv: list[str]) -> int:
+    """``dexrl export``: TorchScript + ONNX of the actor (:mod:`dexrl.learners.rsl_export`)."""
     from dexrl.learners.rsl_export import export_main as _export
 
-    return _export(target, argv)
+    return _export(run, out_dir, argv)

@@ -15,9 +15,7 @@ strings.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import signal
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,10 +23,13 @@ from typing import Any
 from dexrl import config as config_mod
 from dexrl import registry
 from dexrl.runs import common
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint or run folder that cannot be used (missing, corrupt, other task or hand)."""
+from dexrl.runtime import (  # noqa: F401 - re-exported for the verbs
+    CKPT_FORMAT,
+    CheckpointError,
+    distributed_info,
+    load_checkpoint,
+    sigterm_as_interrupt,
+)
 
 
 @dataclass(frozen=True)
@@ -60,12 +61,6 @@ def resolve_config(task: str, preset_name: str, sets: list[str]) -> RunConfig:
     task_cfg = task_presets.get(preset_name, task_presets["paper"])
     learner_cfg = learner.PRESETS.get(preset_name, learner.PRESETS["paper"])
     return config_mod.apply_sets(RunConfig(task_cfg, learner_cfg), sets)
-
-
-def distributed_info() -> tuple[int, int, int]:
-    """(rank, local rank, world size) from torchrun's environment variables (1 process: 0, 0, 1)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
 
 
 class Run:
@@ -160,49 +155,6 @@ class Run:
     def load_checkpoint(self, path: str | os.PathLike | None = None) -> dict[str, Any]:
         """A checkpoint read with ``weights_only=True``; clear errors for bad or foreign files."""
         return load_checkpoint(path or self.checkpoint_path(), self.task, self.hand)
-
-
-CKPT_FORMAT = "dexrl-checkpoint-v2"
-
-
-def load_checkpoint(path, task: str | None = None, hand: str | None = None) -> dict[str, Any]:
-    import torch
-
-    p = Path(path)
-    if not p.is_file():
-        raise CheckpointError(f"no checkpoint at '{p}'")
-    try:
-        ck = torch.load(p, weights_only=True, map_location="cpu")
-    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
-        first = str(e).splitlines()[0][:200] if str(e) else ""
-        raise CheckpointError(
-            f"checkpoint '{p}' is corrupt or not a dexrl checkpoint ({type(e).__name__}: {first})"
-        ) from e
-    if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
-        raise CheckpointError(f"'{p}' is not a dexrl checkpoint (format {CKPT_FORMAT} expected)")
-    if task is not None and ck.get("task") != task:
-        raise CheckpointError(f"checkpoint '{p}' is of task '{ck.get('task')}', not '{task}'")
-    if hand is not None and ck.get("hand") != hand:
-        raise CheckpointError(f"checkpoint '{p}' is for hand '{ck.get('hand')}', not '{hand}'")
-    return ck
-
-
-@contextlib.contextmanager
-def sigterm_as_interrupt():
-    """SIGTERM raises KeyboardInterrupt inside the block, so that a killed run checkpoints."""
-
-    def _raise(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, _raise)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def train_parser(task: str) -> argparse.ArgumentParser:

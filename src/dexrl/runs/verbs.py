@@ -50,17 +50,16 @@ def main(verb: str, argv: list[str]) -> int:
     else:
         targets, opts = argv[:1], argv[1:]
     try:
-        runs = [lifecycle.open_target(t)[0] for t in targets]
+        opened = [lifecycle.open_target(t) for t in targets]
     except (lifecycle.CheckpointError, KeyError) as e:
         return _fail(verb, e.args[0] if e.args else str(e))
-    tasks = {r.task for r in runs}
+    tasks = {run.task for run, _ in opened}
     if len(tasks) > 1:
         return _fail(verb, f"runs of different tasks {sorted(tasks)}")
     entry = registry.get(tasks.pop())
-    if verb == "export":
-        module = lifecycle.learner_module(entry.name)
-    else:
-        module = registry.load(entry.evaluation)
+    if verb == "export":  # the learner knows its models; it gets the opened run
+        return int(lifecycle.learner_module(entry.name).export_main(*opened[0], opts) or 0)
+    module = registry.load(entry.evaluation)
     fn = getattr(module, f"{verb}_main", None)
     if fn is None:
         return _fail(verb, f"task '{entry.name}' has no '{verb}'")

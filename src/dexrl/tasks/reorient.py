@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 import torch
 
-from dexrl.envs.core import EndReason, Reset, StepResult
 from dexrl.models.hands import PALM, HandSpec
 from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, ReorientSceneConfig, reorient_scene
+from dexrl.tasks.base import EndReason, Reset, StepResult
 from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
 
 REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")

@@ -1,0 +1,64 @@
+"""Process-level helpers shared by the learners and the run lifecycle: checkpoint files and
+their errors, torchrun's ranks, SIGTERM handling. Below both layers, so that a learner imports
+nothing above its own."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint or run folder that cannot be used (missing, corrupt, other task or hand)."""
+
+
+def distributed_info() -> tuple[int, int, int]:
+    """(rank, local rank, world size) from torchrun's environment variables (1 process: 0, 0, 1)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+CKPT_FORMAT = "dexrl-checkpoint-v2"
+
+
+def load_checkpoint(path, task: str | None = None, hand: str | None = None) -> dict[str, Any]:
+    import torch
+
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(f"no checkpoint at '{p}'")
+    try:
+        ck = torch.load(p, weights_only=True, map_location="cpu")
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+        first = str(e).splitlines()[0][:200] if str(e) else ""
+        raise CheckpointError(
+            f"checkpoint '{p}' is corrupt or not a dexrl checkpoint ({type(e).__name__}: {first})"
+        ) from e
+    if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
+        raise CheckpointError(f"'{p}' is not a dexrl checkpoint (format {CKPT_FORMAT} expected)")
+    if task is not None and ck.get("task") != task:
+        raise CheckpointError(f"checkpoint '{p}' is of task '{ck.get('task')}', not '{task}'")
+    if hand is not None and ck.get("hand") != hand:
+        raise CheckpointError(f"checkpoint '{p}' is for hand '{ck.get('hand')}', not '{hand}'")
+    return ck
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt inside the block, so that a killed run checkpoints."""
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, _raise)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)

@@ -1,0 +1,160 @@
+"""dexrl.pretrained: shipped policies (names, load, make_env/reset/act), `dexrl eval
+pretrained:NAME`, and shipping a run into a package folder."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import dexrl.pretrained as pretrained
+from dexrl.pretrained import ship as ship_mod
+
+TEST = "test/reorient-tiny"
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return pretrained.load(TEST)
+
+
+@pytest.fixture(scope="module")
+def env(policy):
+    e = policy.make_env()
+    yield e
+    e.close()
+
+
+def test_names_lists_the_test_policy():
+    names = pretrained.names()
+    assert TEST in names
+    assert names == sorted(names)
+    d = pretrained.folder(TEST)
+    assert (d / "run.json").is_file() and (d / "checkpoints" / "latest.pt").is_file()
+    total = sum(f.stat().st_size for f in d.rglob("*") if f.is_file())
+    assert total < 200_000
+    assert "mechanism test" in pretrained.card(TEST)
+
+
+def test_unknown_name_lists_the_valid_ones():
+    with pytest.raises(KeyError) as e:
+        pretrained.folder("reorient/no-such-policy")
+    assert TEST in e.value.args[0]
+    with pytest.raises(KeyError):
+        pretrained.load("../test")
+    with pytest.raises(ValueError):
+        pretrained.check_name("../x")
+    assert pretrained.check_name("reorient/shadow-like") == "reorient/shadow-like"
+
+
+def test_load_fields(policy):
+    assert policy.name == TEST
+    assert policy.task == "reorient" and policy.hand == "shadow-like"
+    assert policy.learner == "rsl-ppo"
+    assert policy.run.task == "reorient"
+    assert policy.checkpoint_info["iteration"] == 2
+    assert policy.obs_groups == ["policy"]
+    # trained with a curriculum; evaluated on the protocol
+    assert policy.run.cfg.task.curriculum_step > 0
+    assert policy.task_config.curriculum_step == 0.0
+    assert policy.task_config.target_max_angle == math.pi
+
+
+def test_make_env_act_reset(policy, env):
+    cfg = env.unwrapped.batch_env.cfg
+    assert cfg.curriculum_step == 0.0 and cfg.target_max_angle == math.pi
+    assert env.action_space.shape == (policy.action_dim,)
+    obs, _ = env.reset(seed=1)
+    policy.reset()
+    a = policy.act(obs)
+    assert a.dtype == np.float32 and a.shape == env.action_space.shape
+    assert env.action_space.contains(a)
+    policy.reset()
+    assert np.array_equal(policy.act(obs), a)  # deterministic after reset
+    policy.reset()
+    assert np.array_equal(policy.act(obs["policy"]), a)  # the policy array alone
+    policy.reset()
+    for _ in range(20):
+        obs, reward, terminated, truncated, _ = env.step(policy.act(obs))
+        assert np.isfinite(reward)
+        if terminated or truncated:
+            obs, _ = env.reset()
+            policy.reset()
+    assert env.action_space.contains(policy.act(obs))
+
+
+def test_act_refuses_bad_observations(policy):
+    with pytest.raises(ValueError, match="one env"):
+        policy.act(np.zeros((2, policy.obs_dims["policy"]), np.float32))
+    with pytest.raises(ValueError, match="lacks"):
+        policy.act({"critic": np.zeros(policy.obs_dims["critic"], np.float32)})
+
+
+def test_make_env_overrides(policy):
+    e = policy.make_env(weights__dist=0.0)
+    try:
+        assert e.unwrapped.batch_env.cfg.weights["dist"] == 0.0
+        assert e.unwrapped.batch_env.cfg.target_max_angle == math.pi
+    finally:
+        e.close()
+    with pytest.raises(ValueError, match="trained for hand"):
+        policy.make_env(hand="some-other-hand")
+
+
+def test_sb3_loader_is_not_there_yet():
+    with pytest.raises(NotImplementedError, match="sb3-ppo"):
+        pretrained.LOADERS["sb3-ppo"](SimpleNamespace(dir="x"), None)
+
+
+def test_cli_eval_pretrained(tmp_path, monkeypatch):
+    from dexrl import cli
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["eval", f"pretrained:{TEST}", "--episodes", "2", "--num-envs", "2", "--seeds", "1"]
+    assert cli.main(argv) == 0
+    assert (
+        tmp_path / "runs" / "pretrained" / "test-reorient-tiny" / "eval" / "trained.csv"
+    ).is_file()
+
+
+def test_ship_round_trip(tmp_path, monkeypatch):
+    src = pretrained.folder(TEST)  # a run-like folder serves as the run
+    run_dir = tmp_path / "run"
+    shutil.copytree(src, run_dir)
+    (run_dir / "card.md").unlink()
+    (run_dir / "metrics.csv").write_text("iteration,reward\n1,0.5\n")
+    (run_dir / "tb").mkdir()  # not shipped
+    root = tmp_path / "pkg"
+    dest = ship_mod.ship(run_dir, "reorient/copy", "# copy\n\nA copy.", root=root)
+    assert dest == root / "reorient" / "copy"
+    assert pretrained.names(root) == ["reorient/copy"]
+    shipped = sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file())
+    assert shipped == ["card.md", "checkpoints/latest.pt", "metrics.csv", "run.json"]
+    assert (dest / "checkpoints/latest.pt").read_bytes() == (
+        src / "checkpoints/latest.pt"
+    ).read_bytes()
+    assert pretrained.card("reorient/copy", root).startswith("# copy")
+    with pytest.raises(FileExistsError):
+        ship_mod.ship(run_dir, "reorient/copy", "x", root=root)
+    with pytest.raises(ValueError, match="inside"):
+        ship_mod.ship(run_dir, "reorient/copy/deeper", "x", root=root, check=False)
+    with pytest.raises(ValueError, match="contain"):
+        ship_mod.ship(run_dir, "reorient", "x", root=root, check=False)
+    monkeypatch.setattr(ship_mod, "MAX_BYTES", 1000)
+    with pytest.raises(ValueError, match="limit"):
+        ship_mod.ship(run_dir, "reorient/big", "x", root=root, check=False)
+    monkeypatch.undo()
+    # the command line: a stub card, --force replaces
+    argv = [str(run_dir), "reorient/copy", "--root", str(root), "--force", "--no-check"]
+    assert ship_mod.main(argv) == 0
+    assert "TODO" in pretrained.card("reorient/copy", root)
+    assert ship_mod.main([str(tmp_path / "nothing"), "reorient/x", "--root", str(root)]) == 2
+    assert pretrained.names(root) == ["reorient/copy"]  # no staging folders left behind
+    assert not [p for p in (root / "reorient").iterdir() if p.name.startswith(".")]
+    p = pretrained.load("reorient/copy", root)
+    p.reset()
+    a = p.act({"policy": np.zeros(p.obs_dims["policy"], np.float32)})
+    assert a.shape == (p.action_dim,) and np.all(np.abs(a) <= 1)
