@@ -1,9 +1,9 @@
 """Does PPO learn reorientation on this CPU? Train for a wall-clock budget, then evaluate.
 
-    python bench/learn_reorient.py --minutes 15 --hand shadow-like [--set w_dist=0]
+    python bench/learn_reorient.py --minutes 15 --hand shadow-like [--set weights.dist=0]
 
 Trains from scratch (``dexrl train reorient``, preset ``cpu`` unless told otherwise), then runs
-the SPEC.md §1 protocol (seeds 42, 663, 9049; ``--episodes`` per seed) for the trained policy, a
+the paper's protocol (docs/tasks/reorient.md) (seeds 42, 663, 9049; ``--episodes`` per seed) for the trained policy, a
 uniform-random policy and a zero-action policy on the same hand and config, and prints average
 consecutive successes, steps per episode, drops/timeouts and the training throughput
 (env-steps/s including the PPO updates).

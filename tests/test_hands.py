@@ -4,7 +4,7 @@ import pytest
 
 from dexrl.models import hands
 
-SPEC_TABLE = {  # SPEC.md §1
+SPEC_TABLE = {  # docs/tasks/reorient.md §1
     "shadow-like": (
         22,
         18,

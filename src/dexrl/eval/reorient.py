@@ -163,6 +163,10 @@ def evaluate(
     total = {"seed": "all", **summarise(merged)}
     total["consecutive_successes_std"] = float(np.std([r["consecutive_successes"] for r in rows]))
     total["episode_steps_std"] = float(np.std([r["episode_steps"] for r in rows]))
+    # the paper's Table 2 counts drops and timeouts per 100 episodes (per seed): the mean
+    for k in ("drop", "timeout"):
+        per = [100.0 * r[f"ended_by_{k}"] / max(1, r["episodes"]) for r in rows]
+        total[f"{k}s_per_100"] = float(np.mean(per))
     return {
         "seeds": rows,
         "all": total,
@@ -180,6 +184,11 @@ def markdown_table(result: dict, title: str = "") -> str:
             f"| {r['seed']} | {r['episodes']} | {r['consecutive_successes']:.2f} | "
             f"{r['episode_steps']:.1f} | {r['ended_by_drop']} | {r['ended_by_timeout']} |"
         )
+    lines.append("")
+    a = result["all"]
+    if "drops_per_100" in a:
+        lines.append(f"Per 100 episodes (mean over seeds): {a['drops_per_100']:.1f} drops, "
+                        f"{a['timeouts_per_100']:.1f} timeouts.")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -190,9 +199,9 @@ def compare_table(results: dict[str, dict]) -> str:
     for key, label in (
         ("consecutive_successes", "avg. consecutive successes"),
         ("episode_steps", "avg. steps per episode"),
-        ("ended_by_drop", "episodes ended by drop"),
-        ("ended_by_timeout", "episodes ended by timeout"),
-        ("episodes", "episodes"),
+        ("drops_per_100", "drop episodes per 100 (mean over seeds)"),
+        ("timeouts_per_100", "timeout episodes per 100 (mean over seeds)"),
+        ("episodes", "episodes (all seeds)"),
     ):
         cells = []
         for n in names:
@@ -206,7 +215,7 @@ def write_result(out_dir: Path, name: str, result: dict, title: str = "") -> dic
     """CSV, Markdown, JSON and positions (``.npz``) of one evaluation under ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["seed", "episodes", *COLUMNS, *_STD])
+    w = csv.DictWriter(buf, fieldnames=["seed", "episodes", *COLUMNS, *_STD, *_PER100])
     w.writeheader()
     for r in [*result["seeds"], result["all"]]:
         w.writerow(r)
@@ -229,3 +238,4 @@ def write_result(out_dir: Path, name: str, result: dict, title: str = "") -> dic
 
 
 _STD = ("consecutive_successes_std", "episode_steps_std")
+_PER100 = ("drops_per_100", "timeouts_per_100")

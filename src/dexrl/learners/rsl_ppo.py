@@ -45,7 +45,7 @@ class Config:
     critic_rnn: bool = False
     """Give the critic its own LSTM (the critic group is full state, so an MLP suffices)."""
     activation: str = "relu"
-    """Activation of the MLPs (SPEC.md §1: ReLU)."""
+    """Activation of the MLPs (the paper: ReLU)."""
     obs_normalization: bool = True
     """Running mean/std normalisation of each model's inputs (stored in checkpoints)."""
     init_std: float = 1.0
@@ -100,7 +100,7 @@ class Config:
 
 
 PRESETS: dict[str, Config] = {
-    # SPEC.md §1: LSTM 1024 → FC 512, 4096 envs, 24 steps per env per iteration; a GPU's job
+    # the paper (docs/tasks/reorient.md): LSTM 1024 → FC 512, 4096 envs, 24 steps per env per iteration; a GPU's job
     "paper": Config(),
     # sized by measurement on a 2-core CPU: 256 envs × 64 steps (the update stays small against
     # simulation), a small LSTM, the paper's fixed lr 3e-4 (a KL-adaptive lr fell to its floor
@@ -264,48 +264,18 @@ def _progress(row: dict, end_it: int | float, left_s: float) -> str:
     )
 
 
-def _setup_distributed(device: str) -> tuple[dict | None, str]:
-    """torch.distributed under torchrun (gloo on CPU, NCCL on CUDA); rsl_rl's multi-GPU cfg."""
-    from dexrl.runtime import distributed_info
-
-    rank, local, world = distributed_info()
-    if world == 1:
-        return None, device
-    import torch.distributed as dist
-
-    if device.startswith("cuda"):
-        device = f"cuda:{local}"
-        torch.cuda.set_device(local)
-    if not dist.is_initialized():
-        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
-    return {"global_rank": rank, "local_rank": local, "world_size": world}, device
-
-
-def _check_in_sync(alg: PPO, lead: bool, world: int) -> None:
-    """Data-parallel ranks must hold the same weights after training (gradients averaged)."""
-    import torch.distributed as dist
-
-    total = sum(p.detach().double().sum() for p in alg.actor.parameters())
-    lo, hi = total.clone(), total.clone()
-    dist.all_reduce(lo, op=dist.ReduceOp.MIN)
-    dist.all_reduce(hi, op=dist.ReduceOp.MAX)
-    if float(hi - lo) > 1e-6 * max(1.0, abs(float(total))):
-        raise RuntimeError(f"ranks diverged: actor weight sums span [{float(lo)}, {float(hi)}]")
-    if lead:
-        print(f"dexrl: actor weights identical on all {world} processes", flush=True)
-
-
 def train(run, args) -> int:
     """The PPO loop for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
     from torch.utils.tensorboard import SummaryWriter
 
+    from dexrl.learners import distributed
     from dexrl.learners.logger import StepLogger
     from dexrl.runtime import distributed_info, sigterm_as_interrupt
 
     cfg: Config = run.cfg.learner
     rank, _, world = distributed_info()
     backend = run.meta.get("backend", "cpu")
-    multi_gpu, device = _setup_distributed(run.meta.get("device", "cpu"))
+    multi_gpu, device = distributed.setup(run.meta.get("device", "cpu"))
     threads = args.threads or max(1, (os.cpu_count() or 1) // world)
     torch.set_num_threads(threads)
     seed = run.seed + 1000 * rank  # each rank its own worlds
@@ -395,7 +365,7 @@ def train(run, args) -> int:
                 writer.close()
             env.close()
     if multi_gpu and not interrupted:
-        _check_in_sync(alg, lead, world)
+        distributed.check_in_sync(alg, lead, world)
     if lead:
         print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
               f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip

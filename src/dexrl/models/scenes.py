@@ -231,9 +231,9 @@ def add_visuals(scene: mujoco.MjSpec, lookat=(0.0, 0.04, 0.02)) -> None:
 @dataclass(frozen=True)
 class ReorientSceneConfig:
     cube_size: float = 0.04
-    """Cube side (m), SPEC.md §1."""
+    """Cube side (m), the paper's (docs/tasks/reorient.md)."""
     cube_density: float = 567.0
-    """kg/m³ (0.0363 kg for a 0.04 m cube), SPEC.md §1."""
+    """kg/m³ (0.0363 kg for a 0.04 m cube), the paper's."""
     control_hz: float = 30.0
     substeps: int = 8
     """Physics steps per control step; timestep = 1 / (control_hz * substeps) = 4.2 ms at the

@@ -10,148 +10,23 @@ task contract of :mod:`dexrl.envs.core`). The env reads the simulator into a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 import torch
 
-from dexrl.models.hands import PALM, HandSpec
-from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, ReorientSceneConfig, reorient_scene
+from dexrl.models.hands import HandSpec
+from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, reorient_scene
 from dexrl.tasks.base import EndReason, Reset, StepResult
+from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public names
+    PRESETS,
+    REWARD_TERMS,
+    ReorientConfig,
+    grasp_fraction,
+    target_position,
+)
 from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
-
-REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")
-
-
-def _default_weights() -> dict[str, float]:
-    return {"dist": 10.0, "rot": 1.0, "success": 250.0, "drop": 50.0, "timeout": 25.0}
-
-
-@dataclass(frozen=True)
-class ReorientConfig:
-    """Task parameters; defaults are SPEC.md §1."""
-
-    weights: dict[str, float] = field(default_factory=_default_weights)
-    """Reward term → weight; r = Σ weight·term. ``dist`` (−‖p_obj − p_target‖, m: 10 per metre,
-    the seed's erratum fixed; 0 is the no-target-position ablation), ``rot`` (1/(|Δθ| +
-    rot_eps)), ``success`` (+250), ``drop`` (−50), ``timeout`` (−25)."""
-    rot_eps: float = 0.1
-    success_tolerance: float = 0.4
-    """rad; below it the target counts as reached."""
-    steps_per_target: int = 160
-    """l_max: control steps allowed per target before a timeout."""
-    max_consecutive_successes: int = 50
-    drop_height: float = 0.1
-    """Drop when the object is this far (m) below its start height."""
-    reset_kappa: float = 0.2
-    """Reset posture q = κ·[q_min + ε(q_max − q_min)] (``reset_posture="flat"``)."""
-    reset_posture: str = "flat"
-    """"flat": the paper's κ rule. "grasp" (a departure from the paper, labelled): the hand
-    starts curled around the cube, each actuator at :func:`grasp_fraction` of its range plus
-    U(−grasp_noise, grasp_noise)·range, so that exploration starts with fingers on the cube."""
-    grasp_flex: float = 0.35
-    """Fraction of the flexion range of the finger joints in the grasp posture."""
-    grasp_noise: float = 0.1
-    """Per-actuator noise on the grasp posture, as a fraction of its range."""
-    start_pos_noise: float = 0.01
-    """U(−a, a) per axis on the start position (m)."""
-    start_position: tuple[float, float, float] | None = None
-    """Mean start position of the cube centre in the palm frame (m); None: the target position
-    (the cube starts where the fingers and the thumb hold it, SPEC §1's "above the palm")."""
-    action_mode: str = "absolute"
-    """"absolute" (the paper): actions in [−1, 1] are joint targets over the actuator range,
-    EMA-smoothed. "relative" (a departure, labelled; Hora, LEAP Hand): ctrl ← ctrl +
-    relative_step·a, clipped to the range, so that small actions keep the current grasp."""
-    relative_step: float = 1.0 / 24.0
-    """rad per control step at |a| = 1 (``action_mode="relative"``)."""
-    action_ema: float = 0.3
-    """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing); absolute actions only."""
-    max_episode_steps: int = 8000
-    """Time limit (truncation); 50 × 160 by default, so that only the task ends episodes."""
-    target_max_angle: float = math.pi
-    """Targets are drawn at most this far (rad) from the object's orientation; π (the default,
-    the paper) draws them uniformly on SO(3). Below π a target is the current orientation turned
-    about a random axis by U(max(tol + 0.05, θ/2), θ): a training curriculum, not the protocol."""
-    curriculum_step: float = 0.0
-    """Added to target_max_angle after each training iteration in which more than
-    curriculum_threshold of the targets were reached (0: no curriculum)."""
-    curriculum_threshold: float = 0.4
-    target_position: tuple[float, float, float] | None = None
-    """Override of the DoA rule, in the palm frame (m)."""
-    scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not np.isfinite(v):
-                raise ValueError(f"ReorientConfig.{f.name} must be finite, got {v}")
-        if not 0 < self.action_ema <= 1:
-            raise ValueError(f"action_ema must be in (0, 1], got {self.action_ema}")
-        if self.steps_per_target < 1 or self.max_episode_steps < 1:
-            raise ValueError("steps_per_target and max_episode_steps must be >= 1")
-        if not 0 < self.target_max_angle <= math.pi:
-            raise ValueError(f"target_max_angle must be in (0, π], got {self.target_max_angle}")
-        if self.reset_posture not in ("flat", "grasp"):
-            raise ValueError(f"reset_posture must be 'flat' or 'grasp', got {self.reset_posture!r}")
-        if self.action_mode not in ("absolute", "relative"):
-            raise ValueError(
-                f"action_mode must be 'absolute' or 'relative', got {self.action_mode!r}"
-            )
-        if not 0 <= self.grasp_flex <= 1 or not 0 <= self.grasp_noise <= 1:
-            raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
-        if self.relative_step <= 0:
-            raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
-        if set(self.weights) != set(REWARD_TERMS):
-            raise ValueError(
-                f"weights must name exactly the terms {list(REWARD_TERMS)}, got {list(self.weights)}"
-            )
-        bad = {k: v for k, v in self.weights.items() if not np.isfinite(v) or v < 0}
-        if bad:
-            raise ValueError(
-                f"weights are magnitudes (terms carry their sign) and must be finite and >= 0 "
-                f"(0 disables a term), got {bad}"
-            )
-
-
-def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, float, float]:
-    """SPEC §1's three principles, read concretely (palm frame, m).
-
-    transverse x: DoA-weighted centroid of the finger bases, Σ DoA_f·x_f / Σ DoA_f, a palm DoA
-    counted at the palm centre (x = 0) and wrist DoA ignored;
-    longitudinal y: over the distal palm, the cube's distal face a quarter side past the mean
-    knuckle line of the four long fingers (y = knuckles − cube/4, 0.034 m on the Shadow
-    geometry), where the curled fingers and the opposed thumb reach it together; the former
-    reading, one side short of the knuckles, put it at the palm centre (y ≈ 0.004 m) where no
-    finger touches it under random actions;
-    height z: a quarter side above resting on the palm (0.75·cube = 0.03 m), inside the grasp.
-    See docs/tasks/reorient.md (measured contacts per hand).
-    """
-    num = den = 0.0
-    for finger, doa in hand.doa_per_finger.items():
-        if finger == PALM:
-            num, den = num + 0.0, den + doa
-        elif finger in hand.finger_bases:
-            num += doa * hand.finger_bases[finger][0]
-            den += doa
-    x = num / den if den else 0.0
-    long_fingers = [hand.finger_bases[f][1] for f in hand.finger_bases if f != "thumb"]
-    y = (float(np.mean(long_fingers)) if long_fingers else 0.0) - 0.25 * cube_size
-    z = 0.75 * cube_size
-    return (float(x), float(y), float(z))
-
-
-def grasp_fraction(actuator: str) -> float | None:
-    """Where an actuator sits in the grasp posture, as a fraction of its range: spread
-    (J4, LFJ5) centred, thumb rotated towards the fingers and opposed; None for flexion joints
-    (``ReorientConfig.grasp_flex``). Names are Shadow's (a leading ``A_`` / ``rh_A_`` ignored)."""
-    j = actuator.split("A_")[-1].upper()
-    fixed = {"THJ5": 0.75, "THJ4": 0.9, "THJ3": 0.5, "THJ2": 0.5, "THJ1": 0.5, "LFJ5": 0.3}
-    if j in fixed:
-        return fixed[j]
-    if j.endswith("J4") or j.endswith("J0"):
-        return 0.5
-    return None
 
 
 @dataclass
@@ -455,13 +330,3 @@ class ReorientTask:
             -1,
         )
         return {"policy": policy, "critic": critic}
-
-
-# Named task configs. "paper" is the seed's setting (with its errata fixed). "cpu" trains with a
-# target curriculum (targets near the cube's orientation first, widened to the whole of SO(3) as
-# they are reached): on a laptop CPU's budget uniform targets give PPO no success to learn from.
-# Evaluation always uses the paper's uniform targets.
-PRESETS: dict[str, ReorientConfig] = {
-    "paper": ReorientConfig(),
-    "cpu": ReorientConfig(target_max_angle=0.8, curriculum_step=0.1, curriculum_threshold=0.4),
-}

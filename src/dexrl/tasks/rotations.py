@@ -34,7 +34,7 @@ def quat_conj(q: torch.Tensor) -> torch.Tensor:
 def quat_angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Angle between orientations, a, b: [..., 4] → [...] in [0, π].
 
-    Δθ = 2·arcsin(min(1, ‖vec(a ⊗ b⁻¹)‖)) — SPEC.md §1 with its erratum fixed (min, not max).
+    Δθ = 2·arcsin(min(1, ‖vec(a ⊗ b⁻¹)‖)) — the paper's formula with its erratum fixed (min, not max; docs/tasks/reorient.md).
     """
     vec = quat_mul(a, quat_conj(b))[..., 1:]
     return 2.0 * torch.asin(torch.clamp(torch.linalg.vector_norm(vec, dim=-1), max=1.0))

@@ -1,0 +1,477 @@
+"""Stable-Baselines3 PPO and its training loop, for pen spinning (docs/tasks/pen-spin.md
+"Learner").
+
+dexrl does not reimplement PPO: :func:`train` is SB3's ``learn`` on the task's batched env —
+:class:`SB3VecEnv` shows a :class:`dexrl.envs.core.BatchEnv` of ``n_envs`` worlds (one
+process, MuJoCo's batch threads) to SB3 as a ``VecEnv`` of its observation group ``policy``,
+under ``VecMonitor`` and, with ``normalize``, ``VecNormalize`` — with a callback that writes
+``metrics.csv`` (one row per PPO update), TensorBoard scalars (``tb/``), and checkpoints.
+
+A checkpoint (``checkpoints/latest.pt``, and ``model_<steps>.pt`` every ``checkpoint_every``
+steps and at the end; :meth:`dexrl.runs.lifecycle.Run.save_checkpoint`, atomic) holds the
+SB3 model zip (policy, optimiser, step count) as bytes and the VecNormalize statistics as
+tensors, so that a policy is always loaded with the observation scaling it was trained with
+(eval, plot, play, export) and a resumed run continues them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv
+
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "full": ("task.touch=true", "task.sparse=false"),
+    "sparse": ("task.touch=true", "task.sparse=true"),
+    "notouch": ("task.touch=false", "task.sparse=false"),
+}
+"""``--variant`` → the task settings it stands for (recorded in run.json as task fields)."""
+INFO_KEYS = ("rotation", "is_success")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Stable-Baselines3 PPO settings; the defaults are the paper's (docs/tasks/pen-spin.md)."""
+
+    learning_rate: float = 3e-4
+    """Adam step size."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE λ."""
+    clip_range: float = 0.2
+    """PPO clip."""
+    ent_coef: float = 0.01
+    """Entropy bonus."""
+    vf_coef: float = 0.5
+    """Value-loss weight."""
+    batch_size: int = 2048
+    """Minibatch size."""
+    n_epochs: int = 10
+    """Epochs per update."""
+    n_steps: int = 8192
+    """Rollout length per env per update."""
+    n_envs: int = 1
+    """Worlds stepped side by side in one batched env (one process)."""
+    net_arch: tuple[int, ...] = (256, 256, 256)
+    """MlpPolicy hidden layers (3 layers)."""
+    max_grad_norm: float = 0.5
+    """Gradient clip (SB3 default)."""
+    checkpoint_every: int = 50_000
+    """Save a checkpoint every this many timesteps."""
+    total_timesteps: int = 200_000
+    """Env steps of a run (``--timesteps`` overrides it)."""
+    log_std_init: float = 0.0
+    """Initial log std of the Gaussian policy (SB3's default 0: std 1, the action range)."""
+    use_sde: bool = False
+    """Generalised state-dependent exploration (SB3 ``use_sde``); off in the paper."""
+    sde_sample_freq: int = -1
+    """With ``use_sde``: redraw the noise weights every this many steps (−1: once a rollout)."""
+    normalize: bool = False
+    """VecNormalize (running observation and return normalisation); its statistics are saved
+    with every checkpoint. Off in the paper."""
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "n_epochs", "n_steps", "n_envs", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.learning_rate < 1 or not 0 < self.gamma <= 1:
+            raise ValueError("learning_rate must be in (0, 1) and gamma in (0, 1]")
+
+
+PRESETS: dict[str, Config] = {
+    "paper": Config(),
+    # Deviations for a 2-core CPU (100k-step runs of the full variant, seed 0, evaluated on
+    # 3 seeds × 3 episodes with mean actions; docs/tasks/pen-spin.md):
+    # - n_steps 2048 / batch 512: n_steps 8192 gives only 24 updates in 200k steps, 2048 97;
+    # - log_std_init −1 (std 0.37): with std 1 the noise itself spins the pen and PPO learned
+    #   a mean action that does nothing on its own;
+    # - normalize: per-step rewards span 0.1 to −60 (the reverse penalty of noisy actions);
+    # - and the task's clock observation (the cpu task preset).
+    # Tried and dropped: log_std_init −2 (never spins), ent_coef 0 and gSDE (the mean action
+    # still does nothing).
+    "cpu": Config(n_steps=2048, batch_size=512, log_std_init=-1.0, normalize=True),
+}
+PPOConfig = Config  # the name earlier scripts import
+
+
+def variant_of(task_cfg) -> str:
+    """The variant a task config is: ``notouch``, ``sparse`` or ``full``."""
+    return "notouch" if not task_cfg.touch else ("sparse" if task_cfg.sparse else "full")
+
+
+class _Variant(argparse.Action):
+    def __call__(self, parser, namespace, value, option_string=None):
+        namespace.sets = [*(getattr(namespace, "sets", None) or []), *VARIANTS[value]]
+        namespace.variant = value
+
+
+def train_parser(task: str) -> argparse.ArgumentParser:
+    """:func:`dexrl.runs.lifecycle.train_parser` plus ``--variant``."""
+    from dexrl.runs.lifecycle import train_parser as base
+
+    p = base(task)
+    p.add_argument("--variant", choices=list(VARIANTS), default=None, action=_Variant,
+                   help="full | sparse (success reward only) | notouch (no touch observation): "
+                        "sets task.touch / task.sparse")  # fmt: skip
+    return p
+
+
+def torch_threads() -> int:
+    """One torch thread by default: a small MLP, and extra threads contend with the physics."""
+    return int(os.environ.get("DEXRL_TORCH_THREADS", "1"))
+
+
+# ---------------------------------------------------------------------------------- env
+class SB3VecEnv(VecEnv):
+    """A BatchEnv as an SB3 ``VecEnv``: observation group ``policy`` (float32), actions in
+    [−1, 1], same-step autoreset with ``terminal_observation`` and ``TimeLimit.truncated``;
+    the ended episode's ``rotation`` / ``is_success`` in its info. The batch means of the
+    weighted reward terms and metrics (``extras["log"]``) are summed for the callback."""
+
+    def __init__(self, env) -> None:
+        self.env = env
+        n_obs = env.get_observations()["policy"].shape[-1]
+        obs_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
+        act_space = spaces.Box(-1.0, 1.0, shape=(env.num_actions,), dtype=np.float32)
+        self.render_mode = None
+        super().__init__(env.num_envs, obs_space, act_space)
+        self._actions = None
+        self.log_keys: list[str] = []
+        self.log_sum: torch.Tensor | None = None
+        self.log_count = 0
+
+    @staticmethod
+    def _np(x: torch.Tensor) -> np.ndarray:
+        return x.detach().cpu().numpy().astype(np.float32)
+
+    def reset(self) -> np.ndarray:
+        if self._seeds[0] is not None:
+            self.env.seed(self._seeds[0])
+        self._reset_seeds()
+        return self._np(self.env.reset()["policy"])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, rew, terminated, truncated, extras = self.env.step(torch.as_tensor(self._actions))
+        log = extras["log"]
+        if not self.log_keys:
+            self.log_keys = list(log)
+        vals = torch.stack([log[k] for k in self.log_keys])
+        self.log_sum = vals if self.log_sum is None else self.log_sum + vals
+        self.log_count += 1
+        done = (terminated | truncated).cpu().numpy()
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            final = self._np(extras["final_obs"]["policy"])
+            fm = {k: extras["final_metrics"][k].cpu().numpy() for k in INFO_KEYS}
+            limit = (truncated & ~terminated).cpu().numpy()
+            for i in np.flatnonzero(done):
+                infos[i] = {"terminal_observation": final[i], "TimeLimit.truncated": bool(limit[i]),
+                            "rotation": float(fm["rotation"][i]),
+                            "is_success": bool(fm["is_success"][i] > 0)}  # fmt: skip
+        return self._np(obs["policy"]), rew.cpu().numpy().astype(np.float32), done, infos
+
+    def pop_log(self) -> dict[str, float]:
+        """Means of the logged batch means since the last call."""
+        if self.log_sum is None:
+            return {}
+        out = dict(zip(self.log_keys, (self.log_sum / self.log_count).tolist(), strict=True))
+        self.log_sum, self.log_count = None, 0
+        return out
+
+    def close(self) -> None:
+        self.env.close()
+
+    def get_attr(self, name, indices=None):
+        obj = self if name == "render_mode" else self.env
+        return [getattr(obj, name)] * len(self._get_indices(indices))
+
+    def set_attr(self, name, value, indices=None) -> None:
+        setattr(self.env, name, value)
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        return [getattr(self.env, method_name)(*args, **kwargs)] * len(self._get_indices(indices))
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(self._get_indices(indices))
+
+
+def make_venv(run, n_envs: int, seed: int, *, threads: int = 1, task_cfg=None):
+    """The VecMonitor-wrapped :class:`SB3VecEnv` of a run's task, hand and config."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from dexrl import registry
+
+    cfg = run.cfg.task if task_cfg is None else task_cfg
+    env = registry.make_env(run.task, n_envs, run.hand, cfg, seed=seed, nthread=threads)
+    return VecMonitor(SB3VecEnv(env), info_keywords=INFO_KEYS)
+
+
+# ---------------------------------------------------------------------------------- ckpts
+_VN_FLOATS = ("clip_obs", "clip_reward", "gamma", "epsilon")
+
+
+def vecnormalize_state(vn) -> dict:
+    """VecNormalize statistics as tensors and numbers (a weights-only checkpoint entry)."""
+    out = {k: float(getattr(vn, k)) for k in _VN_FLOATS}
+    out.update(norm_obs=bool(vn.norm_obs), norm_reward=bool(vn.norm_reward))
+    for name in ("obs_rms", "ret_rms"):
+        rms = getattr(vn, name)
+        out[name] = {"mean": torch.as_tensor(np.asarray(rms.mean, dtype=np.float64)),
+                     "var": torch.as_tensor(np.asarray(rms.var, dtype=np.float64)),
+                     "count": float(rms.count)}  # fmt: skip
+    return out
+
+
+def restore_vecnormalize(venv, state: dict):
+    """A VecNormalize over ``venv`` with the statistics of :func:`vecnormalize_state`."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    vn = VecNormalize(venv, norm_obs=state["norm_obs"], norm_reward=state["norm_reward"],
+                      **{k: state[k] for k in _VN_FLOATS})  # fmt: skip
+    for name in ("obs_rms", "ret_rms"):
+        rms, s = getattr(vn, name), state[name]
+        rms.mean, rms.var, rms.count = s["mean"].numpy().copy(), s["var"].numpy().copy(), s["count"]
+    return vn
+
+
+def save(run, model, periodic: bool = True) -> None:
+    """``latest.pt`` (and ``model_<steps>.pt``): the SB3 zip bytes and VecNormalize state."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    buf = io.BytesIO()
+    model.save(buf)
+    venv = model.get_env()
+    state = {"timesteps": int(model.num_timesteps), "sb3_zip": buf.getvalue(),
+             "vecnormalize": vecnormalize_state(venv) if isinstance(venv, VecNormalize) else None}  # fmt: skip
+    run.save_checkpoint(state)
+    if periodic:
+        run.save_checkpoint(state, f"model_{model.num_timesteps}")
+
+
+def load_model(run, checkpoint=None, env=None, **kwargs):
+    """(SB3 PPO model, VecNormalize state or None) of a run's checkpoint (default latest)."""
+    from stable_baselines3 import PPO
+
+    from dexrl.runs.lifecycle import CheckpointError
+
+    ck = run.load_checkpoint(checkpoint)
+    if run.cfg.learner.normalize and not ck.get("vecnormalize"):
+        raise CheckpointError(f"'{run.dir}' was trained with normalize but its checkpoint has "
+                              f"no VecNormalize statistics")  # fmt: skip
+    try:
+        model = PPO.load(io.BytesIO(ck["sb3_zip"]), env=env, device="cpu", **kwargs)
+    except (KeyError, ValueError) as e:
+        raise CheckpointError(f"checkpoint of '{run.dir}' does not hold an SB3 model ({e})") from e
+    return model, ck.get("vecnormalize")
+
+
+# ---------------------------------------------------------------------------------- train
+def _callback(run, cfg: Config, metrics, budget_s: float, quiet: bool):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Callback(BaseCallback):
+        """Checkpoints, metrics.csv rows, task logs and the wall-clock budget."""
+
+        def _on_training_start(self) -> None:
+            self.t0, self.last_ckpt = time.time(), self.num_timesteps
+            self.t_prev = float(metrics.rows[-1].get("time_s") or 0) if metrics.rows else 0.0
+            self.pending: dict[str, float] = {}
+            self.rot: list[float] = []
+            self.angle = run.cfg.task.success_metric_angle
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                if "episode" in info:
+                    self.rot.append(float(info["rotation"]))
+            if self.num_timesteps - self.last_ckpt >= cfg.checkpoint_every:
+                save(run, self.model)
+                self.last_ckpt = self.num_timesteps
+            return time.time() - self.t0 <= budget_s
+
+        def _on_rollout_end(self) -> None:
+            # SB3 dumps (and clears) its rollout/* values before train(): keep a copy
+            buf = list(self.model.ep_info_buffer or [])
+            p = {f"rollout/{k}": v for k, v in self.training_env.unwrapped.pop_log().items()}
+            if buf:
+                p["rollout/ep_rew_mean"] = float(np.mean([e["r"] for e in buf]))
+                p["rollout/ep_len_mean"] = float(np.mean([e["l"] for e in buf]))
+            if self.rot:
+                p["rollout/ep_rotation"] = float(np.mean(self.rot))
+                p["rollout/success_rate"] = float(np.mean(np.array(self.rot) > self.angle))
+            for k, v in p.items():
+                if not k.startswith("rollout/ep_"):
+                    self.logger.record(k, v)
+            self.pending, self.rot = p, []
+
+        def _on_rollout_start(self) -> None:
+            self.log_row()  # the logger holds the previous update's train/* values now
+
+        def log_row(self) -> None:
+            vals = {k: float(v) for k, v in self.logger.name_to_value.items() if _is_number(v)}
+            vals.update(self.pending)
+            if vals:
+                vals["time_s"] = self.t_prev + time.time() - self.t0
+                metrics.log({"timesteps": self.num_timesteps, **vals})
+                if not quiet:
+                    print(f"dexrl: {self.num_timesteps:,} steps | ep rotation "
+                          f"{vals.get('rollout/ep_rotation', float('nan')):.2f} rad", flush=True)  # fmt: skip
+            self.pending = {}
+
+    return Callback()
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
+
+
+def make_model(cfg: Config, venv, seed: int, tb: str, verbose: int):
+    from stable_baselines3 import PPO
+
+    return PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+               batch_size=min(cfg.batch_size, cfg.n_steps * cfg.n_envs), n_epochs=cfg.n_epochs,
+               gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+               ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
+               use_sde=cfg.use_sde, sde_sample_freq=cfg.sde_sample_freq,
+               policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init},
+               tensorboard_log=tb, seed=seed, verbose=verbose, device="cpu")  # fmt: skip
+
+
+def train(run, args) -> int:
+    """SB3's ``learn`` for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from dexrl.runs.lifecycle import sigterm_as_interrupt
+
+    cfg: Config = run.cfg.learner
+    torch.set_num_threads(torch_threads())
+    threads = args.threads or (1 if cfg.n_envs == 1 else os.cpu_count() or 1)
+    venv = make_venv(run, cfg.n_envs, run.seed, threads=threads)
+    resumed = run.checkpoint_path().is_file()
+    tb, verbose = str(run.dir / "tb"), 0 if args.quiet else 1
+    if resumed:
+        model, vn = load_model(run, tensorboard_log=tb, verbose=verbose)
+        venv = restore_vecnormalize(venv, vn) if vn else venv
+        model.set_env(venv)
+    else:
+        if cfg.normalize:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
+        model = make_model(cfg, venv, run.seed, tb, verbose)
+    metrics = run.metrics()
+    metrics.truncate_after("timesteps", model.num_timesteps)
+    end = args.timesteps or cfg.total_timesteps
+    if args.iterations is not None:
+        end = min(end, model.num_timesteps + args.iterations * cfg.n_steps * cfg.n_envs)
+    budget = args.minutes * 60 if args.minutes is not None else math.inf
+    cb = _callback(run, cfg, metrics, budget, args.quiet)
+    print(f"dexrl: training {run.task} ({variant_of(run.cfg.task)}) on '{run.hand}' with SB3 "
+          f"PPO ({cfg.n_envs} env(s)) → {run.dir}"
+          + (f" (resumed at {model.num_timesteps:,} steps)" if resumed else ""), flush=True)  # fmt: skip
+    interrupted = False
+    with sigterm_as_interrupt():
+        try:
+            if end > model.num_timesteps:
+                model.learn(total_timesteps=end - model.num_timesteps, callback=cb,
+                            reset_num_timesteps=False, tb_log_name="ppo")  # fmt: skip
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if hasattr(cb, "t0") and model.num_timesteps > 0:
+                cb.log_row()  # the last update's losses
+            save(run, model)
+            venv.close()
+    print(f"dexrl: {'interrupted; ' if interrupted else ''}saved {model.num_timesteps:,} steps "
+          f"to {run.checkpoint_path()}", flush=True)  # fmt: skip
+    return 130 if interrupted else 0
+
+
+# ---------------------------------------------------------------------------------- eval
+class Actor:
+    """A trained policy as the evaluation uses it: ``actor(obs [N, O], step) → [N, A]``, with
+    the run's frozen observation scaling (VecNormalize) applied first."""
+
+    def __init__(self, model, vecnorm: dict | None, deterministic: bool = True) -> None:
+        self.model, self.deterministic = model, deterministic
+        n = model.observation_space.shape[0]
+        self.mean, self.std, self.clip = np.zeros(n), np.ones(n), np.inf
+        if vecnorm is not None and vecnorm["norm_obs"]:
+            rms = vecnorm["obs_rms"]
+            self.mean = rms["mean"].numpy()
+            self.std = np.sqrt(rms["var"].numpy() + vecnorm["epsilon"])
+            self.clip = vecnorm["clip_obs"]
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip((obs - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
+
+    def __call__(self, obs: np.ndarray, step: int = 0) -> np.ndarray:
+        return self.model.predict(self.normalize(obs), deterministic=self.deterministic)[0]
+
+
+def load_actor(run, env=None, checkpoint=None, deterministic: bool = True) -> Actor:
+    """The trained policy of ``run`` (a Run, a run folder or ``pretrained:NAME``); ``env``
+    (unused: SB3 keeps the spaces in its zip) is there for the learner interface."""
+    if isinstance(run, (str, os.PathLike)):
+        from dexrl.runs.lifecycle import open_target
+
+        run = open_target(run)[0]
+    model, vn = load_model(run, checkpoint)
+    actor = Actor(model, vn, deterministic)
+    actor.checkpoint_info = {"timesteps": int(model.num_timesteps)}
+    return actor
+
+
+def export_main(target: str, argv: list[str]) -> int:
+    """``dexrl export RUN``: the actor (mean action) as TorchScript, obs [B, O] → action [B, A];
+    the frozen observation scaling of a ``normalize`` run is baked in (raw observations in)."""
+    from dexrl.runs.common import atomic_write_bytes
+    from dexrl.runs.lifecycle import CheckpointError, open_target
+
+    p = argparse.ArgumentParser(prog="dexrl export RUN", description=export_main.__doc__)
+    p.add_argument("--out", default=None, help="file (default: RUN/export/policy.pt)")
+    a = p.parse_args(argv)
+    try:
+        run, out_dir = open_target(target)
+        actor = load_actor(run)
+    except CheckpointError as e:
+        print(f"dexrl export: {e}", file=sys.stderr)
+        return 2
+    policy = actor.model.policy.to("cpu").eval()
+    clip = float(actor.clip)
+
+    class Exported(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.extractor = policy.mlp_extractor.policy_net
+            self.action_net = policy.action_net
+            self.register_buffer("o_mean", torch.as_tensor(actor.mean, dtype=torch.float32))
+            self.register_buffer("o_std", torch.as_tensor(actor.std, dtype=torch.float32))
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            x = torch.clamp((obs - self.o_mean) / self.o_std, -clip, clip)
+            return torch.clamp(self.action_net(self.extractor(x)), -1.0, 1.0)
+
+    n_obs = policy.observation_space.shape[0]
+    with torch.no_grad():
+        scripted = torch.jit.trace(Exported().eval(), torch.zeros(1, n_obs))
+        probe = np.random.default_rng(0).normal(size=(8, n_obs)).astype(np.float32)
+        err = float(np.abs(scripted(torch.as_tensor(probe)).numpy() - actor(probe)).max())
+    out = Path(a.out) if a.out else out_dir / "export" / "policy.pt"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    torch.jit.save(scripted, buf)
+    atomic_write_bytes(out, buf.getvalue())
+    print(f"dexrl: wrote {out} (max |Δaction| against SB3's predict {err:.1e})")
+    return 0
