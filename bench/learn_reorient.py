@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     # seconds spent in iterations (rollout + update), summed, so resumed runs count right
     prev = [0.0] + [r["env_steps"] for r in rows[:-1]]
     secs = sum((r["env_steps"] - p0) / r["steps_per_s"] for r, p0 in zip(rows, prev)) or math.nan
-    first = [r for r in rows if math.isfinite(r.get("consecutive_successes", math.nan))][:5]
+    cs_key = "final/consecutive_successes"
+    first = [r for r in rows if math.isfinite(r.get(cs_key, math.nan))][:5]
     print()
     print(f"bench: {run}  hand {a.hand}  sets {a.sets or '-'}")
     print(
@@ -83,9 +84,15 @@ def main(argv: list[str] | None = None) -> int:
         f"→ {steps / secs:,.0f} env-steps/s incl. updates (summed iteration times)"
     )
     if first and rows:
-        c0 = sum(r["consecutive_successes"] for r in first) / len(first)
+        c0 = sum(r[cs_key] for r in first) / len(first)
         print(f"bench: training consecutive successes {c0:.3f} (first) → "
-              f"{rows[-1].get('consecutive_successes', float('nan')):.3f} (last)")  # fmt: skip
+              f"{rows[-1].get(cs_key, float('nan')):.3f} (last)")  # fmt: skip
+        for key in ("targets_reached", "metrics/angle_to_target", "reward"):
+            head = [r[key] for r in rows[:10] if key in r]
+            tail = [r[key] for r in rows[-10:] if key in r]
+            if head and tail:
+                print(f"bench: training {key} {sum(head) / len(head):.3f} (first 10 iterations)"
+                      f" → {sum(tail) / len(tail):.3f} (last 10)")  # fmt: skip
     for near, res in tables.items():
         what = "paper protocol (uniform SO(3) targets)"
         if near:

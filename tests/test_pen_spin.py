@@ -1,17 +1,28 @@
-"""Pen spinning (SPEC.md §4): env checkers, touch sensors, reward terms, gait, CLI end to end."""
+"""Pen spinning (docs/tasks/pen-spin.md): task maths, contact sensors, Gymnasium envs, gaits,
+and the CLI end to end (train → resume → eval → plot → play → export)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
+import types
 import warnings
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+import torch
 
-from dexrl.envs import pen_spin as envs
+import dexrl  # noqa: F401 - registers the Gymnasium ids
+from dexrl import registry
 from dexrl.eval import pen_spin as ev
 from dexrl.tasks import pen_spin as task
+from dexrl.tasks.rotations import quat_mul
+
+ENV_ID = "dexrl/PenSpin-v0"
+HAND = "shadow-like"
 
 
 def _menagerie() -> bool:
@@ -21,46 +32,238 @@ def _menagerie() -> bool:
 
 
 HANDS = [
-    "shadow-like",
-    pytest.param(
-        "shadow_hand",
-        marks=pytest.mark.skipif(
-            not _menagerie(), reason="Menagerie shadow_hand not available (set MENAGERIE_ROOT)"
-        ),
-    ),
-]
+    HAND,
+    pytest.param("shadow_hand", marks=pytest.mark.skipif(
+        not _menagerie(), reason="Menagerie shadow_hand not available (set MENAGERIE_ROOT)")),
+]  # fmt: skip
+
+
+def _env(n: int = 1, hand: str = HAND, **kw):
+    return registry.make_env("pen-spin", n, hand, nthread=1, **kw)
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = envs.PenSpinEnv(hand="shadow-like")
+    e = _env(1, init_noise=0.0)
     yield e
     e.close()
 
 
+# ------------------------------------------------------------------------------- maths
+def test_phase_and_touch_accuracy():
+    steps = torch.tensor([0, 199, 200, 999])
+    assert task.phase_of(steps, 1000).tolist() == [0, 0, 1, 4]
+    contacts = np.zeros((4, 5, 3), bool)
+    contacts[0, task.FINGERS.index("index"), 0] = True  # index → start in phase 0: expected
+    contacts[1, task.FINGERS.index("little"), 2] = True  # little in phase 0: not expected
+    contacts[2, task.FINGERS.index("thumb"), 1] = True  # thumb → middle in phase 1: expected
+    contacts[3, task.FINGERS.index("thumb"), 2] = True  # thumb → end in phase 1: not expected
+    assert task.touch_accuracy(contacts, np.array([0, 0, 1, 1])) == pytest.approx(0.5)
+    assert task.touch_accuracy(np.zeros((3, 5, 3), bool), np.zeros(3, int)) == 0.0
+    # the phase table: each phase expects its finger on its sites, with its bonus
+    for p, (finger, sites) in enumerate(task.PHASES):
+        for s, bonus in sites.items():
+            assert task.BONUS[p, task.FINGERS.index(finger), task.PEN_SITES.index(s)] == bonus
+    assert task.EXPECTED.sum() == sum(len(s) for _, s in task.PHASES)
+
+
+def test_axis_rotation_step():
+    q0 = torch.tensor([[math.sqrt(0.5), 0, math.sqrt(0.5), 0]], dtype=torch.float64)
+    for angle in (0.3, -1.0, 2.5):
+        twist = torch.tensor(
+            [[math.cos(angle / 2), 0, 0, math.sin(angle / 2)]], dtype=torch.float64
+        )
+        q1 = quat_mul(q0, twist)
+        assert float(task.axis_rotation_step(q0, q1)[0]) == pytest.approx(angle)
+        assert float(task.axis_rotation_step(q0, -q1)[0]) == pytest.approx(angle)  # q ≡ −q
+    swing = torch.tensor([[math.cos(0.2), math.sin(0.2), 0, 0]], dtype=torch.float64)
+    assert float(task.axis_rotation_step(q0, quat_mul(q0, swing))[0]) == pytest.approx(0.0)
+    np.testing.assert_allclose(task.pen_axis(q0)[0].numpy(), [1, 0, 0], atol=1e-12)
+
+
+def test_reward_terms_hand_computed():
+    cfg = task.PenSpinConfig()
+    dt = 0.02
+    d_theta = torch.tensor([0.02, -0.01])  # ω = 1 rad/s (the target speed), then −0.5 rad/s
+    pen_pos = torch.tensor([[0.0, 0.07, 0.0], [0.08, 0.06, -0.05]])  # 7 cm; 10 cm and dropped
+    contacts = torch.zeros((2, 5, 3), dtype=torch.bool)
+    contacts[0, task.FINGERS.index("thumb"), task.PEN_SITES.index("start")] = True
+    contacts[0, task.FINGERS.index("thumb"), task.PEN_SITES.index("middle")] = True
+    contacts[1, task.FINGERS.index("index"), task.PEN_SITES.index("end")] = True  # not expected
+    phase = torch.tensor([1, 0])  # thumb phase, index phase
+    paid = torch.zeros((2, 5), dtype=torch.bool)
+    rotation = torch.tensor([3.0, 0.5])
+    t = task.reward_terms(d_theta, dt, pen_pos, contacts, phase, paid, rotation, cfg)
+    assert set(t) == set(task.REWARD_TERMS)
+    t = {k: v.numpy() for k, v in t.items()}
+    np.testing.assert_allclose(t["rotation"], [0.02, -0.01])
+    np.testing.assert_allclose(t["phase_thumb"], [15.0, 0.0])  # the thumb's best: the middle
+    for name in ("phase_index", "phase_middle", "phase_ring", "phase_little"):
+        np.testing.assert_allclose(t[name], [0.0, 0.0])
+    np.testing.assert_allclose(t["smooth_spin"], [1.0, np.exp(-(1.5**2))], rtol=1e-6)
+    np.testing.assert_allclose(t["reverse"], [0.0, -0.5], rtol=1e-6)
+    np.testing.assert_allclose(t["drop"], [0.0, -1.0])
+    np.testing.assert_allclose(t["drift"], [-(0.07 - 0.06), -(0.1 - 0.06)], atol=1e-6)
+    np.testing.assert_allclose(t["success"], [1.0, 0.0])
+    tt = {k: torch.as_tensor(v) for k, v in t.items()}
+    w = cfg.weights
+    expect0 = w["rotation"] * 0.02 + 15 + w["smooth_spin"] - w["drift"] * 0.01 + w["success"]
+    assert float(task.total_reward(tt, cfg)[0]) == pytest.approx(expect0, rel=1e-5)
+    sparse = task.PenSpinConfig(sparse=True)
+    np.testing.assert_allclose(task.total_reward(tt, sparse).numpy(), [100.0, 0.0])
+    assert task.weights_of(sparse) == {k: (100.0 if k == "success" else 0.0) for k in w}
+    # paid once per phase: the same contact again pays nothing
+    t2 = task.reward_terms(d_theta, dt, pen_pos, contacts, phase, paid, rotation, cfg)
+    np.testing.assert_allclose(t2["phase_thumb"].numpy(), [0.0, 0.0])
+    for p, (finger, sites) in enumerate(task.PHASES):  # each phase's bonus, its column only
+        c = torch.zeros((1, 5, 3), dtype=torch.bool)
+        c[0, task.FINGERS.index(finger), task.PEN_SITES.index(next(iter(sites)))] = True
+        b = task.phase_bonus(c, torch.tensor([p]), torch.zeros((1, 5), dtype=torch.bool))
+        assert float(b[0, p]) == max(sites.values()) and float(b.sum()) == float(b[0, p])
+
+
+def test_rotation_accumulated_per_world(env):
+    """Three worlds twisted by different steps: each accumulates its own rotation past π; a
+    reset of one world clears only its counters."""
+    e = _env(3)
+    t = e.task
+    st = t.read(e.sim)
+    q0 = t.start_quat.double()
+    steps = torch.tensor([0.5, -0.2, 0.0], dtype=torch.float64)
+    total = torch.zeros(3, dtype=torch.float64)
+    for _ in range(8):
+        total += steps
+        twist = torch.stack((torch.cos(total / 2), 0 * total, 0 * total, torch.sin(total / 2)), -1)
+        st.pen_quat = quat_mul(q0.expand(3, 4), twist).float()
+        res = t.evaluate(st, e.generator)
+    np.testing.assert_allclose(t.rotation.numpy(), [4.0, -1.6, 0.0], atol=1e-4)
+    assert res.metrics["rotation"][0] > math.pi and bool(res.terms["success"][0] == 1)
+    assert t.episode_steps.tolist() == [8, 8, 8]
+    t.sample_reset(torch.tensor([1]), e.generator)
+    np.testing.assert_allclose(t.rotation.numpy(), [4.0, 0.0, 0.0], atol=1e-4)
+    assert t.episode_steps.tolist() == [8, 0, 8]
+    e.close()
+
+
+# ------------------------------------------------------------------------------- sensors
+def _contact_list_matrix(m, d, hand, half_length):
+    """The former per-contact reference: pen–fingertip contacts classed by their point."""
+    out = np.zeros((5, 3), bool)
+    pen_body, pen_geom = m.body(task.PEN_BODY).id, m.geom(task.PEN_GEOM).id
+    tips = {int(m.site(hand.fingertips[f]).bodyid[0]): i for i, f in enumerate(task.FINGERS)}
+    xpos, xmat = d.xpos[pen_body], d.xmat[pen_body].reshape(3, 3)
+    for c in d.contact[: d.ncon]:
+        other = c.geom2 if c.geom1 == pen_geom else (c.geom1 if c.geom2 == pen_geom else None)
+        f = None if other is None else tips.get(int(m.geom_bodyid[other]))
+        if f is not None:
+            z = (xmat.T @ (c.pos - xpos))[2]
+            out[f, 0 if z > half_length / 3 else (2 if z < -half_length / 3 else 1)] = True
+    return out
+
+
+def _sensor_matrix(t, d):
+    """The task's matrix, read by PenSpinTask.read from a plain MjData's sensordata."""
+    view = types.SimpleNamespace(**{k: torch.from_numpy(getattr(d, k).copy())[None]
+                                    for k in ("qpos", "qvel", "sensordata")})  # fmt: skip
+    return t.read(view).contacts[0].numpy()
+
+
+@pytest.mark.parametrize("hand", HANDS)
+def test_contact_sensors_match_contact_list(hand):
+    """The contact-sensor matrix equals the per-contact one on rolled-out and on random states."""
+    e = _env(1, hand)
+    t, m = e.task, e.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = t.start_qpos.numpy()
+    mujoco.mj_forward(m, d)
+    h = e.cfg.scene.pen_half_length
+    gait = ev.scripted_gait(t.actuators)
+    hits, rng = 0, np.random.default_rng(0)
+    for k in range(250):  # the phase-timed gait: index and thumb on the pen
+        a = gait(np.zeros((1, 1)), 4 * k)
+        d.ctrl[:] = t.action_to_ctrl(torch.as_tensor(a))[0].numpy()
+        mujoco.mj_step(m, d, nstep=t.substeps)
+        ref = _contact_list_matrix(m, d, e.hand, h)
+        hits += int(ref.any())
+        np.testing.assert_array_equal(_sensor_matrix(t, d), ref, err_msg=f"step {k}")
+    assert hits > 20
+    lim = np.array([e.hand.joint_limits[j] for j in e.hand.joints])
+    tips = [m.site(e.hand.fingertips[f]).id for f in task.FINGERS]
+    seen = np.zeros((5, 3), int)
+    for _ in range(300):  # the pen at random near a random fingertip, in a random hand pose
+        d.qpos[:] = t.start_qpos.numpy()
+        d.qpos[t.joint_qadr.numpy()] = rng.uniform(lim[:, 0], lim[:, 1])
+        mujoco.mj_kinematics(m, d)
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        axis = np.zeros(3)
+        mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), q)
+        off = rng.normal(size=3)
+        off -= off.dot(axis) * axis
+        off *= (e.cfg.scene.pen_radius + rng.uniform(-0.004, 0.004)) / np.linalg.norm(off)
+        z = rng.uniform(-h - 0.005, h + 0.005)
+        d.qpos[t.pen_qadr : t.pen_qadr + 7] = [
+            *(d.site_xpos[rng.choice(tips)] - z * axis + off),
+            *q,
+        ]
+        mujoco.mj_forward(m, d)
+        ref = _contact_list_matrix(m, d, e.hand, h)
+        seen += ref
+        np.testing.assert_array_equal(_sensor_matrix(t, d), ref)
+    assert (seen > 0).all(), seen  # every finger met every third
+    e.close()
+
+
+def test_touch_reads_nonzero_exactly_when_fingertip_presses(env):
+    """A scripted contact: the flat hand, the pen's end third pressed 1 mm into the index tip."""
+    s, t, m = env.sim, env.task, env.model
+    env.reset()
+    s.qpos[0, t.joint_qadr] = 0.0  # flat hand: fingertip capsules' tops at z = −3.5 mm
+    s.forward()
+    tip = s.site_xpos[0, m.site(env.hand.fingertips["index"]).id].numpy().copy()
+    r = env.cfg.scene.pen_radius
+    # the pen reaches from just over the index towards the thumb side: only the index under it
+    centre = np.array([tip[0] + 0.055, tip[1], -0.0035 + r - 0.001])
+    names = task.TOUCH_NAMES
+    for lift, expect in ((0.0, True), (0.05, False)):
+        s.qpos[0, t.pen_qadr : t.pen_qadr + 3] = torch.as_tensor(centre + [0, 0, lift])
+        s.qvel[0] = 0
+        s.forward()
+        st = t.read(s)
+        touch = st.touch[0].numpy()
+        assert (touch[names.index("touch_index")] > 0) == expect, touch
+        assert (touch[names.index("touch_pen_end")] > 0) == expect, touch
+        for other in ("touch_thumb", "touch_middle", "touch_ring", "touch_little",
+                      "touch_pen_start", "touch_pen_middle"):  # fmt: skip
+            assert touch[names.index(other)] == 0, (other, touch)
+        c = st.contacts[0].numpy()
+        assert c[task.FINGERS.index("index"), 2] == expect and c.sum() == int(expect)
+    env.reset()
+
+
+# ------------------------------------------------------------------------------- gymnasium
 @pytest.mark.parametrize("hand", HANDS)
 def test_env_checkers(hand):
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    e = envs.PenSpinEnv(hand=hand)
-    assert e.observation_space.shape == (len(e.hand.joints) + 4 + 8,)
+    e = gym.make(ENV_ID, hand=hand, nthread=1)
+    n_j = len(e.unwrapped.batch_env.hand.joints)
+    assert e.observation_space["policy"].shape == (n_j + 4 + 8,)
     assert e.action_space.shape == (7,)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        gym_check(e, skip_render_check=True)
-        sb3_check(e, warn=False)
-    assert envs.PenSpinEnv(hand=hand, touch=False).observation_space.shape == (
-        len(e.hand.joints) + 4,
-    )
+        gym_check(e.unwrapped, skip_render_check=True)
+        sb3_check(e.unwrapped, warn=False)
+    e.close()
+    e = gym.make(ENV_ID, hand=hand, touch=False, sparse=True, nthread=1)
+    assert e.observation_space["policy"].shape == (n_j + 4,)
+    assert e.unwrapped.batch_env.task.weights["rotation"] == 0.0
+    e.close()
 
 
 def test_registration_and_render():
-    import gymnasium as gym
-
-    envs.register_pen_spin()
-    envs.register_pen_spin()  # idempotent
-    e = gym.make(envs.ENV_ID, hand="shadow-like", render_mode="rgb_array")
+    e = gym.make(ENV_ID, hand=HAND, render_mode="rgb_array", nthread=1)
     e.reset(seed=0)
     assert isinstance(e.unwrapped.model, mujoco.MjModel)
     assert isinstance(e.unwrapped.data, mujoco.MjData)
@@ -72,218 +275,136 @@ def test_registration_and_render():
     e.close()
 
 
+def test_make_vec():
+    cfg = dataclasses.replace(task.PRESETS["paper"], max_episode_steps=3)
+    v = gym.make_vec(ENV_ID, num_envs=64, vectorization_mode="vector_entry_point", hand=HAND,
+                     cfg=cfg)  # fmt: skip
+    obs, info = v.reset(seed=0)
+    assert obs["policy"].shape == (64, 34) and info["rotation"].shape == (64,)
+    assert info["pen_quat"].shape == (64, 4) and info["contacts"].shape == (64, 5, 3)
+    for _ in range(3):
+        obs, rew, term, trunc, info = v.step(v.action_space.sample())
+    assert rew.shape == (64,) and trunc.all() and not term.any()  # the 3-step time limit
+    assert info["_final_obs"].all() and info["final_obs"]["policy"].shape == (64, 34)
+    assert set(info["end_reason"]) == {"time_limit"} and (info["phase"] == 3).all()  # 2·5 // 3
+    v.close()
+
+
 def test_unknown_actuators_refused():
     with pytest.raises(ValueError, match=r"unknown actuator\(s\) \['A_NOPE'\].*A_FFJ3"):
-        envs.PenSpinEnv(hand="shadow-like", actuators=["A_FFJ3", "A_NOPE"])
-    e = envs.PenSpinEnv(hand="shadow-like", actuators=["A_FFJ3", "A_MFJ3"])
+        gym.make(ENV_ID, hand=HAND, actuators=["A_FFJ3", "A_NOPE"])
+    e = gym.make(ENV_ID, hand=HAND, actuators="A_FFJ3,A_MFJ3")  # a string is split
     assert e.action_space.shape == (2,)
+    e.close()
 
 
-def test_touch_reads_nonzero_exactly_when_fingertip_presses(env):
-    """A scripted contact: the flat hand, the pen's end third pressed 1 mm into the index tip."""
-    m, d = env.model, env.data
-    env.reset(seed=0)
-    d.qpos[env._qpos_adr] = 0.0  # flat hand: fingertip capsules' tops at z = −3.5 mm
-    mujoco.mj_forward(m, d)
-    tip = d.site_xpos[m.site(env.hand.fingertips["index"]).id].copy()
-    qa, da = env._pen_qadr, env._pen_dadr
-    r = env.cfg.scene.pen_radius
-    # the pen reaches from just over the index towards the thumb side: only the index under it
-    centre = np.array([tip[0] + 0.055, tip[1], -0.0035 + r - 0.001])
-    names = task.TOUCH_NAMES
-    for lift, expect in ((0.0, True), (0.05, False)):
-        d.qpos[qa : qa + 3] = centre + np.array([0, 0, lift])
-        d.qvel[da : da + 6] = 0
-        mujoco.mj_forward(m, d)
-        t = env.touch_values()
-        assert (t[names.index("touch_index")] > 0) == expect, t
-        assert (t[names.index("touch_pen_end")] > 0) == expect, t
-        for other in ("touch_thumb", "touch_middle", "touch_ring", "touch_little"):
-            assert t[names.index(other)] == 0, (other, t)
-        for other in ("touch_pen_start", "touch_pen_middle"):
-            assert t[names.index(other)] == 0, (other, t)
-        assert env.contact_matrix()[task.FINGERS.index("index"), 2] == expect
-        assert env.contact_matrix().sum() == int(expect)
-
-
-def test_axis_rotation_step():
-    q0 = np.array([[np.sqrt(0.5), 0, np.sqrt(0.5), 0]])  # the pen's start orientation
-    for angle in (0.3, -1.0, 2.5):
-        twist = np.array([[np.cos(angle / 2), 0, 0, np.sin(angle / 2)]])  # about body z
-        q1 = task.quat_mul(q0, twist)
-        assert task.axis_rotation_step(q0, q1)[0] == pytest.approx(angle)
-    # a swing (about body x) is no rotation about the axis
-    swing = np.array([[np.cos(0.2), np.sin(0.2), 0, 0]])
-    assert task.axis_rotation_step(q0, task.quat_mul(q0, swing))[0] == pytest.approx(0.0)
-    np.testing.assert_allclose(task.pen_axis(q0)[0], [1, 0, 0], atol=1e-12)
-
-
-def test_reward_terms_hand_computed():
-    cfg = task.PenSpinConfig()
-    dt = 0.02
-    d_theta = np.array([0.02, -0.01])  # ω = 1 rad/s (the target speed), then −0.5 rad/s
-    pen_pos = np.array([[0.0, 0.07, 0.0], [0.08, 0.06, -0.05]])  # 7 cm; 10 cm and dropped
-    contacts = np.zeros((2, 5, 3), bool)
-    contacts[0, task.FINGERS.index("thumb"), task.PEN_SITES.index("start")] = True
-    contacts[0, task.FINGERS.index("thumb"), task.PEN_SITES.index("middle")] = True
-    contacts[1, task.FINGERS.index("index"), task.PEN_SITES.index("end")] = True  # not expected
-    phase = np.array([1, 0])  # thumb phase, index phase
-    paid = np.zeros((2, 5), bool)
-    rotation = np.array([3.0, 0.5])
-    t = task.reward_terms(d_theta, dt, pen_pos, contacts, phase, paid, rotation, cfg)
-    assert set(t) == set(task.REWARD_TERMS)
-    np.testing.assert_allclose(t["rotation"], [0.02, -0.01])
-    np.testing.assert_allclose(t["phase_thumb"], [15.0, 0.0])  # the thumb's best: the middle
-    for name in ("phase_index", "phase_middle", "phase_ring", "phase_little"):
-        np.testing.assert_allclose(t[name], [0.0, 0.0])
-    np.testing.assert_allclose(t["smooth_spin"], [1.0, np.exp(-(1.5**2))])
-    np.testing.assert_allclose(t["reverse"], [0.0, -0.5])
-    np.testing.assert_allclose(t["drop"], [0.0, -1.0])
-    np.testing.assert_allclose(t["drift"], [-(0.07 - 0.06), -(0.1 - 0.06)], atol=1e-12)
-    np.testing.assert_allclose(t["success"], [1.0, 0.0])
-    w = cfg.weights
-    expect0 = w["rotation"] * 0.02 + 15 + w["smooth_spin"] - w["drift"] * 0.01 + w["success"]
-    assert task.total_reward(t, cfg)[0] == pytest.approx(expect0)
-    sparse = task.PenSpinConfig(sparse=True)
-    np.testing.assert_allclose(task.total_reward(t, sparse), [100.0, 0.0])
-    # paid once per phase: the same contact again pays nothing
-    t2 = task.reward_terms(d_theta, dt, pen_pos, contacts, phase, paid, rotation, cfg)
-    np.testing.assert_allclose(t2["phase_thumb"], [0.0, 0.0])
-    # other phases' bonuses
-    for p, (finger, sites) in enumerate(task.PHASES):
-        c = np.zeros((1, 5, 3), bool)
-        c[0, task.FINGERS.index(finger), task.PEN_SITES.index(next(iter(sites)))] = True
-        b = task.phase_bonus(c, np.array([p]), np.zeros((1, 5), bool))
-        assert b[0, p] == max(sites.values()) and b.sum() == b[0, p]
-
-
-def test_phase_and_touch_accuracy():
-    np.testing.assert_array_equal(task.phase_of(np.array([0, 199, 200, 999]), 1000), [0, 0, 1, 4])
-    contacts = np.zeros((4, 5, 3), bool)
-    contacts[0, task.FINGERS.index("index"), 0] = True  # index → start in phase 0: expected
-    contacts[1, task.FINGERS.index("little"), 2] = True  # little in phase 0: not expected
-    contacts[2, task.FINGERS.index("thumb"), 1] = True  # thumb → middle in phase 1: expected
-    contacts[3, task.FINGERS.index("thumb"), 2] = True  # thumb → end in phase 1: not expected
-    assert task.touch_accuracy(contacts, np.array([0, 0, 1, 1])) == pytest.approx(0.5)
-    assert task.touch_accuracy(np.zeros((3, 5, 3), bool), np.zeros(3, int)) == 0.0
-
-
-def test_info_has_terms(env):
-    env.reset(seed=1)
-    _, r, *_, info = env.step(np.zeros(7))
+def test_info_has_terms():
+    e = gym.make(ENV_ID, hand=HAND, nthread=1)
+    e.reset(seed=1)
+    _, r, *_, info = e.step(np.zeros(7, np.float32))
     for name in task.REWARD_TERMS:
         assert f"reward/{name}" in info
-    assert set(info["touch"]) == set(task.TOUCH_NAMES)
-    assert info["phase"] == 0 and "rotation" in info
-    w = env.cfg.task.weights
-    assert r == pytest.approx(sum(w[n] * info[f"reward/{n}"] for n in task.REWARD_TERMS))
-
-
-def test_start_state_at_rest(env):
-    """The settled start state: a zero action leaves the pen (nearly) where it is."""
-    zero = ev.run_episode(env, ev.zero_policy(7), 0, max_steps=300)
-    assert abs(zero["rotation"]) < 0.1, zero
-
-
-def test_scripted_gait_rotates_more_than_zero(env):
-    """The wave gait turns the pen forward; the phase-timed gait at least moves it."""
-    steps = 400
-    zero = ev.run_episode(env, ev.zero_policy(7), 0, max_steps=steps)
-    wave = ev.run_episode(env, ev.wave_gait(env.actuators, dt=env.dt), 0, max_steps=steps)
-    assert wave["rotation"] > zero["rotation"] + 0.3, (wave, zero)
-    assert wave["success"] == 1.0 and wave["length"] < steps, wave
-    gait = ev.run_episode(env, ev.scripted_gait(env.actuators), 0, max_steps=steps)
-    # from the settled start the phase-timed gait rolls the pen backwards (see the report)
-    assert abs(gait["rotation"]) > abs(zero["rotation"]) + 0.3, (gait, zero)
-
-
-def test_bad_set_key_refused():
-    from dexrl.runs import pen_spin as runs
-
-    with pytest.raises(SystemExit, match="unknown setting 'nstep'.*n_steps"):
-        runs.parse_sets(["nstep=3"])
-    ppo, env_over = runs.parse_sets(["n_steps=64", "scene.pen_radius=0.01", "task.weights.drop=3"])
-    assert ppo.n_steps == 64 and env_over == {"scene.pen_radius": "0.01", "task.weights.drop": "3"}
-
-
-def test_cli_end_to_end(tmp_path):
-    from dexrl import cli
-
-    root = tmp_path / "runs"
-    common = ["--set", "n_steps=128", "--set", "batch_size=64", "--set", "hand=shadow-like"]
-    common += ["--set", "task.max_episode_steps=100", "--run-dir", str(root), "--quiet"]
-    assert cli.main(["train", "pen-spin", "--timesteps", "256", "--name", "a", *common]) == 0
-    run = root / "pen-spin" / "a"
-    assert json.loads((run / "run.json").read_text())["task"] == "pen-spin"
-    assert (run / "final.zip").is_file() and list((run / "tb").rglob("events.out.tfevents*"))
-    assert "train/approx_kl" in (run / "metrics.csv").read_text()
-    # resume continues the step count
-    assert (
-        cli.main(["train", "pen-spin", "--timesteps", "384", "--resume", str(run), "--quiet"]) == 0
-    )
-    assert (run / "ckpt_384.zip").is_file()
-    args = ["--variant", "notouch", "--timesteps", "128", "--name", "b", *common]
-    assert cli.main(["train", "pen-spin", *args]) == 0
-    run_b = root / "pen-spin" / "b"
-    ev_args = ["--episodes", "1", "--seeds", "0", "1", "2", "--max-steps", "20"]
-    assert cli.main(["eval", str(run), "--rows", str(run_b), *ev_args]) == 0
-    md = (run / "eval.md").read_text()
-    for row in ("scripted gait", "scripted wave gait", "random", "PPO (full)", "PPO (no touch)"):
-        assert row in md
-    assert "±" in md and (run / "eval.csv").is_file()
-    assert cli.main(["plot", str(run), str(run_b), "--max-steps", "30"]) == 0
-    for png in ("training_curves.png", "touch_a.png", "contact_heatmap_b.png"):
-        assert (run / png).stat().st_size > 0
-    assert cli.main(["export", str(run)]) == 0
-    import torch
-
-    actor = torch.jit.load(str(run / "policy.pt"))
-    assert actor(torch.zeros(1, 22 + 4 + 8)).shape == (1, 7)
-
-
-def test_cpu_preset_normalize_saved_and_applied(tmp_path):
-    """``--preset cpu``: VecNormalize statistics saved with each checkpoint, used on load."""
-    from dexrl import cli
-    from dexrl.runs import pen_spin as runs
-
-    root = tmp_path / "runs"
-    args = ["train", "pen-spin", "--preset", "cpu", "--timesteps", "128", "--name", "c"]
-    args += ["--set", "n_steps=64", "--set", "batch_size=32", "--set", "hand=shadow-like"]
-    args += ["--set", "task.max_episode_steps=50", "--run-dir", str(root), "--quiet"]
-    assert cli.main(args) == 0
-    run = root / "pen-spin" / "c"
-    cfg = json.loads((run / "run.json").read_text())["config"]["ppo"]
-    assert cfg["normalize"] and cfg["log_std_init"] == -1.0 and cfg["n_steps"] == 64
-    assert (run / "final.vecnorm.pkl").is_file() and (run / "ckpt_128.vecnorm.pkl").is_file()
-    assert json.loads((run / "run.json").read_text())["config"]["env"]["clock_hz"] == "1.0"
-    env = envs.PenSpinEnv(hand="shadow-like", clock_hz=1.0)  # the cpu preset's clock
-    obs, _ = env.reset(seed=0)
-    norm = runs.load_obs_norm(run)
-    assert not np.allclose(norm(obs), obs)  # real statistics, not the identity
-    model = runs.load_model(run)
-    expect = model.predict(norm(obs), deterministic=True)[0]
-    np.testing.assert_allclose(runs.load_policy(run)(obs, 0), expect)
-    assert cli.main(["export", str(run)]) == 0
-    import torch
-
-    actor = torch.jit.load(str(run / "policy.pt"))
-    got = actor(torch.as_tensor(obs)[None])[0].detach().numpy()
-    np.testing.assert_allclose(got, np.clip(expect, -1, 1), atol=1e-5)
-    # resume picks the statistics up again
-    assert (
-        cli.main(["train", "pen-spin", "--timesteps", "192", "--resume", str(run), "--quiet"]) == 0
-    )
-    assert (run / "ckpt_192.vecnorm.pkl").is_file()
+    assert set(task.TOUCH_NAMES) <= set(info)
+    assert info["phase"] == 0 and "rotation" in info and info["pen_pos"].shape == (3,)
+    assert r == pytest.approx(sum(info[f"reward/{n}"] for n in task.REWARD_TERMS), rel=1e-5)
+    e.close()
 
 
 def test_clock_observation():
-    """``clock_hz`` > 0 appends episode progress and sin/cos of the rhythm (not in SPEC)."""
-    e = envs.PenSpinEnv(hand="shadow-like", clock_hz=1.0)
+    """``clock_hz`` > 0 appends episode progress and sin/cos of the rhythm (not in the paper)."""
+    e = _env(1, clock_hz=1.0)
     n = len(e.hand.joints) + 4 + 8
-    assert e.observation_space.shape == (n + 3,)
-    obs, _ = e.reset(seed=0)
+    obs = e.reset()["policy"][0].numpy()
+    assert obs.shape == (n + 3,)
     np.testing.assert_allclose(obs[n:], [0.0, 0.0, 1.0], atol=1e-6)
     for _ in range(25):  # 25 steps × 0.02 s = 0.5 s: half a period
-        obs, *_ = e.step(np.zeros(7))
+        obs = e.step(torch.zeros(1, 7))[0]["policy"][0].numpy()
     np.testing.assert_allclose(obs[n:], [25 / 1000, 0.0, -1.0], atol=1e-5)
     e.close()
+
+
+# ------------------------------------------------------------------------------- gaits
+def test_start_state_at_rest_and_gaits(env):
+    """The settled start state: a zero action leaves the pen (nearly) where it is; the wave
+    gait turns the pen forward to a success; the phase-timed gait rolls it backwards."""
+    steps = 400
+    zero = ev.run_episode(env, ev.zero_policy(7), 0, max_steps=steps)
+    assert abs(zero["rotation"]) < 0.1, zero
+    wave = ev.run_episode(env, ev.baseline("scripted wave gait", env), 0, max_steps=steps)
+    assert wave["rotation"] > zero["rotation"] + 0.3, (wave, zero)
+    assert wave["success"] == 1.0 and wave["length"] < steps, wave
+    gait = ev.run_episode(env, ev.baseline("scripted gait", env), 0, max_steps=steps)
+    assert gait["rotation"] < -0.3 and gait["touch_accuracy"] > 0.2, gait
+
+
+# ------------------------------------------------------------------------------- CLI
+def test_bad_set_key_refused():
+    from dexrl import config
+    from dexrl.runs import lifecycle
+
+    with pytest.raises(config.ConfigError, match="unknown --set key 'nstep'.*learner.n_steps"):
+        lifecycle.resolve_config("pen-spin", "cpu", ["nstep=3"])
+    cfg = lifecycle.resolve_config("pen-spin", "cpu", ["n_steps=64", "scene.pen_radius=0.01",
+                                                       "weights.drop=3", "actuators=A_FFJ3,A_MFJ3"])  # fmt: skip
+    assert cfg.learner.n_steps == 64 and cfg.task.scene.pen_radius == 0.01
+    assert cfg.task.weights["drop"] == 3 and cfg.task.actuators == ("A_FFJ3", "A_MFJ3")
+    assert cfg.task.clock_hz == 1.0 and cfg.learner.normalize  # the cpu presets
+
+
+def test_cli_end_to_end(tmp_path, capsys):
+    from dexrl import cli
+    from dexrl.learners import sb3_ppo
+    from dexrl.runs.lifecycle import Run
+
+    root = tmp_path / "runs"
+    common = ["--preset", "cpu", "--hand", HAND, "--set", "n_steps=128", "--set", "batch_size=64",
+              "--set", "max_episode_steps=100", "--set", "n_epochs=2", "--run-dir", str(root),
+              "--quiet"]  # fmt: skip
+    assert cli.main(["train", "pen-spin", "--timesteps", "256", "--name", "a", *common]) == 0
+    run = root / "pen-spin" / "a"
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["task"] == "pen-spin" and meta["learner"] == "sb3-ppo" and meta["hand"] == HAND
+    conf = meta["config"]
+    assert conf["learner"]["normalize"] and conf["learner"]["n_steps"] == 128
+    assert conf["task"]["clock_hz"] == 1.0 and conf["task"]["touch"] is True
+    ck = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
+    assert ck["timesteps"] == 256 and ck["vecnormalize"]["obs_rms"]["mean"].shape == (37,)
+    assert (run / "checkpoints" / "model_256.pt").is_file()
+    assert list((run / "tb").rglob("events.out.tfevents*"))
+    text = (run / "metrics.csv").read_text()
+    assert "train/approx_kl" in text and "rollout/reward/rotation" in text
+    # resume continues the step count and the normalisation statistics
+    assert (
+        cli.main(["train", "pen-spin", "--timesteps", "384", "--resume", str(run), "--quiet"]) == 0
+    )
+    ck2 = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
+    assert ck2["timesteps"] == 384 and (run / "checkpoints" / "model_384.pt").is_file()
+    assert ck2["vecnormalize"]["obs_rms"]["count"] > ck["vecnormalize"]["obs_rms"]["count"]
+    args = ["--variant", "notouch", "--timesteps", "128", "--name", "b", *common]
+    assert cli.main(["train", "pen-spin", *args]) == 0
+    run_b = root / "pen-spin" / "b"
+    assert json.loads((run_b / "run.json").read_text())["config"]["task"]["touch"] is False
+    # the policy sees its training's observation scaling, in eval and in export alike
+    actor = sb3_ppo.load_actor(Run.open(run))
+    e = _env(1, clock_hz=1.0)
+    obs = e.reset()["policy"].numpy()
+    e.close()
+    assert not np.allclose(actor.normalize(obs), obs)
+    expect = actor.model.predict(actor.normalize(obs), deterministic=True)[0]
+    np.testing.assert_allclose(actor(obs, 0), expect)
+    ev_args = ["--episodes", "2", "--seeds", "0", "1", "2", "--max-steps", "20"]
+    assert cli.main(["eval", str(run), "--rows", str(run_b), *ev_args]) == 0
+    md = (run / "eval" / "eval.md").read_text()
+    for row in ("scripted gait", "scripted wave gait", "random", "PPO (full)", "PPO (no touch)"):
+        assert row in md
+    assert "±" in md and (run / "eval" / "eval.csv").is_file()
+    assert cli.main(["plot", str(run), str(run_b), "--max-steps", "30"]) == 0
+    for png in ("training_curves.png", "touch_a.png", "contact_heatmap_b.png"):
+        assert (run / "plots" / png).stat().st_size > 0
+    capsys.readouterr()
+    assert cli.main(["play", str(run), "--max-steps", "10"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["length"] == 10
+    assert cli.main(["export", str(run)]) == 0
+    exported = torch.jit.load(str(run / "export" / "policy.pt"))
+    got = exported(torch.as_tensor(obs)).detach().numpy()
+    np.testing.assert_allclose(got, np.clip(expect, -1, 1), atol=1e-5)

@@ -1,10 +1,14 @@
-"""The pen-spinning evaluation protocol and its baselines (SPEC.md §4).
+"""The pen-spinning evaluation protocol and its baselines (docs/tasks/pen-spin.md "Evaluation").
 
-Every row — the scripted finger gait, the random policy and any trained PPO run — is evaluated
-the same way: ``episodes`` episodes for each of 3 evaluation seeds, metrics averaged per seed,
-then reported as mean ± std over the seeds. Metrics: final rotation angle about the pen axis
-(rad), episode reward, touch accuracy (share of finger–pen contacts made in the phase that
-expects them), episode length, success rate (rotation > 2.9 rad).
+Every row — the scripted finger gaits, the random policy and any trained PPO run — is evaluated
+the same way: ``episodes`` episodes for each of 3 evaluation seeds (run side by side, one world
+each, on a :class:`dexrl.envs.core.BatchEnv`), metrics averaged per seed, then reported as
+mean ± std over the seeds. Metrics: final rotation angle about the pen axis (rad), episode
+reward, touch accuracy (share of finger–pen contacts made in the phase that expects them),
+episode length, success rate (rotation > 2.9 rad).
+
+A policy is ``policy(obs [N, O], step) -> actions [N, A]`` on the observation group
+``policy`` (numpy, float32), ``step`` the control step of the (synchronous) episodes.
 """
 
 from __future__ import annotations
@@ -16,8 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from dexrl.envs.pen_spin import PenSpinEnv
 from dexrl.tasks import pen_spin as task
 
 METRICS = ("rotation", "reward", "touch_accuracy", "length", "success")
@@ -29,19 +33,19 @@ METRIC_LABELS = {
     "success": "success rate",
 }
 Policy = Callable[[np.ndarray, int], np.ndarray]
-"""(observation, step in episode) → action in [−1, 1]."""
+"""(observations [N, O], step in episode) → actions [N, A] in [−1, 1]."""
 
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """The evaluation protocol (SPEC.md §4)."""
+    """The evaluation protocol (docs/tasks/pen-spin.md)."""
 
     seeds: tuple[int, ...] = (0, 1, 2)
-    """Evaluation seeds; metrics are mean ± std over them (SPEC.md §4: 3 seeds)."""
+    """Evaluation seeds; metrics are mean ± std over them (3 seeds)."""
     episodes: int = 5
     """Episodes per seed."""
     max_steps: int | None = None
-    """Cap on episode length (None: the env's own 1000 steps)."""
+    """Cap on episode length (None: the task's own 1000 steps)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -58,21 +62,22 @@ def _finger(actuator: str) -> str | None:
     return None
 
 
+def _rows(a: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    return np.broadcast_to(a, (obs.shape[0], a.shape[-1])).astype(np.float32)
+
+
 def scripted_gait(actuators: Sequence[str], max_steps: int = 1000, num_phases: int = 5) -> Policy:
     """An open-loop, phase-timed finger gait that rolls the pen towards the wrist.
 
-    The phases follow SPEC.md §4's order (index, thumb, middle, ring, little). In its phase a
+    The phases follow the task's order (index, thumb, middle, ring, little). In its phase a
     finger sweeps from the zero-action pose to full flexion (its proximal J3 and, for the
-    index, the distal J2/J0 too), pushing the pen across the palm, and then stays flexed, so
-    that the fingers flexed so far hold the pen while the next one pushes; the thumb
-    opposes (THJ5) and flexes (THJ4) onto the pen in its phase. Actions for other joints
-    stay 0 (the zero-action pose).
+    index, the distal J2/J0 too) and then stays flexed, so that the fingers flexed so far
+    hold the pen while the next one pushes; the thumb opposes (THJ5) and flexes (THJ4) onto
+    the pen in its phase. Actions for other joints stay 0 (the zero-action pose).
 
-    It was designed against a start state in which the pen had not finished settling (it
-    still rolled −1.3 rad under a zero action). From the settled start state (see
-    ``PenSpinEnv._settle``) the index's sweep pushes the pen towards the fingertips and the
-    gait rolls it *backwards* (≈ −0.9 rad); no choice of flex/extend sign per finger fixes
-    that. :func:`wave_gait` is the scripted baseline that does turn the pen forwards.
+    From the settled start state the index's sweep pushes the pen towards the fingertips and
+    the gait rolls it *backwards* (≈ −0.9 rad); :func:`wave_gait` is the scripted baseline
+    that turns the pen forwards.
     """
     order = [f for f, _ in task.PHASES]
     fingers = [_finger(a) for a in actuators]
@@ -90,7 +95,7 @@ def scripted_gait(actuators: Sequence[str], max_steps: int = 1000, num_phases: i
                 a[i] = 1.0
             elif p == phase:
                 a[i] = min(1.0, 2.0 * into)  # sweep in the first half of the phase, then hold
-        return a
+        return _rows(a, obs)
 
     return policy
 
@@ -101,19 +106,18 @@ def wave_gait(
     """An open-loop travelling wave through the fingers: the strongest scripted baseline found.
 
     Each driven actuator follows ``sin(2π f t + direction · 2π k / 5)``, k its finger's place
-    in SPEC.md §4's phase order (index, thumb, middle, ring, little), over the full action
-    range. Found by a small search (f ∈ {0.5, 1, 2, 4} Hz, both wave directions, amplitude,
-    with or without the thumb) on the settled start state; 1 Hz, direction −1 was the most
-    reliable (success on every evaluation episode). The phase-timed :func:`scripted_gait` is
-    what the issue asks for; this one is reported next to it so that the PPO rows are
-    compared with the best open-loop gait we know, not only with a weak one.
+    in the phase order (index, thumb, middle, ring, little), over the full action range. Found
+    by a small search (f ∈ {0.5, 1, 2, 4} Hz, both directions, amplitude, with or without the
+    thumb) on the settled start state; 1 Hz, direction −1 was the most reliable. Reported next
+    to the phase-timed :func:`scripted_gait` so that the PPO rows are compared with the best
+    open-loop gait known.
     """
     order = [f for f, _ in task.PHASES]
     k = np.array([order.index(f) if f else 0 for f in map(_finger, actuators)], dtype=np.float64)
     offset = direction * 2 * np.pi * k / len(order)
 
     def policy(obs: np.ndarray, step: int) -> np.ndarray:
-        return np.sin(2 * np.pi * frequency * step * dt + offset).astype(np.float32)
+        return _rows(np.sin(2 * np.pi * frequency * step * dt + offset), obs)
 
     return policy
 
@@ -121,24 +125,31 @@ def wave_gait(
 def random_policy(action_dim: int, seed: int = 0) -> Policy:
     """Uniform random actions in [−1, 1]."""
     rng = np.random.default_rng(seed)
-    return lambda obs, step: rng.uniform(-1.0, 1.0, action_dim).astype(np.float32)
+    return lambda obs, step: rng.uniform(-1.0, 1.0, (obs.shape[0], action_dim)).astype(np.float32)
 
 
 def zero_policy(action_dim: int) -> Policy:
     """The zero action: the hand holds its start pose."""
-    return lambda obs, step: np.zeros(action_dim, dtype=np.float32)
+    return lambda obs, step: np.zeros((obs.shape[0], action_dim), dtype=np.float32)
 
 
-def sb3_policy(
-    model, deterministic: bool = True, obs_norm: Callable[[np.ndarray], np.ndarray] | None = None
-) -> Policy:
-    """A Stable-Baselines3 model: its mean action, or (``deterministic=False``) sampled ones.
+def baseline(name: str, env, seed: int = 0) -> Policy:
+    """A baseline row's policy for ``env`` (a BatchEnv of the task)."""
+    t = env.task
+    if name == "scripted gait":
+        return scripted_gait(t.actuators, t.max_episode_steps, t.cfg.num_phases)
+    if name == "scripted wave gait":
+        return wave_gait(t.actuators, dt=t.control_dt)
+    if name == "random":
+        return random_policy(t.num_actions, seed)
+    if name == "zero":
+        return zero_policy(t.num_actions)
+    raise KeyError(
+        f"unknown baseline '{name}'; valid: scripted gait, scripted wave gait, random, zero"
+    )
 
-    ``obs_norm`` scales each observation first (the VecNormalize statistics of a run trained
-    with ``normalize``; see :func:`dexrl.runs.pen_spin.load_obs_norm`).
-    """
-    norm = obs_norm or (lambda obs: obs)
-    return lambda obs, step: model.predict(norm(obs), deterministic=deterministic)[0]
+
+BASELINES = ("scripted gait", "scripted wave gait", "random")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,53 +157,79 @@ def sb3_policy(
 # ---------------------------------------------------------------------------------------------
 
 
-def run_episode(
-    env: PenSpinEnv, policy: Policy, seed: int, max_steps: int | None = None, record: bool = False
-) -> dict:
-    """One episode → metrics (and, with ``record``, per-step touch [T, 8] and contacts)."""
-    obs, info = env.reset(seed=seed)
-    total, touches, contacts, phases = 0.0, [], [], []
-    steps = 0
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy(obs, steps))
-        steps += 1
-        total += reward
-        contacts.append(info["contacts"])
-        phases.append(info["phase"])
+def run_episodes(env, policy: Policy, seed: int | None = None, max_steps: int | None = None,
+                 record: bool = False) -> list[dict]:  # fmt: skip
+    """One episode in every world of ``env`` (a BatchEnv), from a reset with ``seed``.
+
+    → per world: rotation, reward, touch_accuracy, length, success (and, with ``record``,
+    per-step ``touch`` [T, 8], ``contacts`` [T, 5, 3] and ``phases`` [T]). A world that ends
+    keeps running (autoreset) but no longer counts.
+    """
+    if seed is not None:
+        env.seed(seed)
+    obs = env.reset()["policy"]
+    n = env.num_envs
+    active = np.ones(n, dtype=bool)
+    reward, length = np.zeros(n), np.zeros(n, dtype=np.int64)
+    rotation, n_contacts, n_expected = np.zeros(n), np.zeros(n), np.zeros(n)
+    touch, contacts, phases = [], [], []
+    step = 0
+    while active.any() and (max_steps is None or step < max_steps):
+        actions = policy(obs.detach().cpu().numpy(), step)
+        out, rew, terminated, truncated, extras = env.step(torch.as_tensor(actions))
+        obs = out["policy"]
+        m = {k: v.detach().cpu().numpy() for k, v in extras["metrics"].items()}
+        reward[active] += rew.detach().cpu().numpy()[active]
+        length[active] += 1
+        rotation[active] = m["rotation"][active]
+        n_contacts[active] += m["num_contacts"][active]
+        n_expected[active] += m["num_expected_contacts"][active]
         if record:
-            touches.append(list(info["touch"].values()))
-        if terminated or truncated or (max_steps is not None and steps >= max_steps):
-            break
-    out = {
-        "rotation": info["rotation"],
-        "reward": total,
-        "touch_accuracy": task.touch_accuracy(np.array(contacts), np.array(phases)),
-        "length": steps,
-        "success": float(info["rotation"] > env.cfg.task.success_metric_angle),
-    }
-    if record:
-        out["touch"] = np.array(touches)
-        out["contacts"] = np.array(contacts)
-        out["phases"] = np.array(phases)
-    return out
+            st = env.task.last_state
+            touch.append(st.touch.cpu().numpy())
+            contacts.append(st.contacts.cpu().numpy())
+            phases.append(env.task.last_phase.cpu().numpy())
+            # rows that ended: their later (next-episode) steps are cut off below
+        active &= ~(terminated | truncated).cpu().numpy()
+        step += 1
+    angle = env.task.cfg.success_metric_angle
+    eps = []
+    for i in range(n):
+        ep = {
+            "rotation": float(rotation[i]),
+            "reward": float(reward[i]),
+            "touch_accuracy": float(n_expected[i] / n_contacts[i]) if n_contacts[i] else 0.0,
+            "length": int(length[i]),
+            "success": float(rotation[i] > angle),
+        }
+        if record:
+            t = int(length[i])
+            ep["touch"] = np.array([x[i] for x in touch[:t]])
+            ep["contacts"] = np.array([x[i] for x in contacts[:t]])
+            ep["phases"] = np.array([x[i] for x in phases[:t]])
+        eps.append(ep)
+    return eps
 
 
-def evaluate(
-    make_env: Callable[[], PenSpinEnv],
-    make_policy: Callable[[PenSpinEnv, int], Policy],
-    cfg: EvalConfig | None = None,
-) -> dict[str, tuple[float, float]]:
-    """metric → (mean, std) over the evaluation seeds of the per-seed episode means."""
+def run_episode(env, policy: Policy, seed: int | None = None, max_steps: int | None = None,
+                record: bool = False) -> dict:  # fmt: skip
+    """The episode of world 0 (see :func:`run_episodes`)."""
+    return run_episodes(env, policy, seed, max_steps, record)[0]
+
+
+def evaluate(make_env: Callable[[int], object], make_policy: Callable[[object, int], Policy],
+             cfg: EvalConfig | None = None) -> dict[str, tuple[float, float]]:  # fmt: skip
+    """metric → (mean, std) over the evaluation seeds of the per-seed episode means.
+
+    ``make_env(n)`` builds a BatchEnv of n worlds (one per episode of a seed);
+    ``make_policy(env, seed)`` the row's policy for a seed.
+    """
     cfg = cfg or EvalConfig()
-    env = make_env()
-    per_seed = {k: [] for k in METRICS}
+    env = make_env(cfg.episodes)
+    per_seed: dict[str, list[float]] = {k: [] for k in METRICS}
     try:
         for seed in cfg.seeds:
-            policy = make_policy(env, seed)
-            eps = [
-                run_episode(env, policy, seed * 1000 + e, cfg.max_steps)
-                for e in range(cfg.episodes)
-            ]
+            eps = run_episodes(env, make_policy(env, seed), seed, cfg.max_steps)
             for k in METRICS:
                 per_seed[k].append(float(np.mean([ep[k] for ep in eps])))
     finally:

@@ -1,17 +1,12 @@
-"""Stable-Baselines3 PPO and its training loop, for pen spinning (docs/tasks/pen-spin.md
-"Learner").
+"""Stable-Baselines3 PPO and its training loop, for pen spinning (docs/tasks/pen-spin.md).
 
-dexrl does not reimplement PPO: :func:`train` is SB3's ``learn`` on the task's batched env —
-:class:`SB3VecEnv` shows a :class:`dexrl.envs.core.BatchEnv` of ``n_envs`` worlds (one
-process, MuJoCo's batch threads) to SB3 as a ``VecEnv`` of its observation group ``policy``,
-under ``VecMonitor`` and, with ``normalize``, ``VecNormalize`` — with a callback that writes
-``metrics.csv`` (one row per PPO update), TensorBoard scalars (``tb/``), and checkpoints.
-
-A checkpoint (``checkpoints/latest.pt``, and ``model_<steps>.pt`` every ``checkpoint_every``
-steps and at the end; :meth:`dexrl.runs.lifecycle.Run.save_checkpoint`, atomic) holds the
-SB3 model zip (policy, optimiser, step count) as bytes and the VecNormalize statistics as
-tensors, so that a policy is always loaded with the observation scaling it was trained with
-(eval, plot, play, export) and a resumed run continues them.
+:func:`train` is SB3's ``learn`` on the task's batched env (:class:`SB3VecEnv`: ``n_envs``
+worlds in one process, the observation group ``policy``; under ``VecMonitor`` and, with
+``normalize``, ``VecNormalize``) with a callback writing ``metrics.csv`` (a row per update),
+TensorBoard scalars (``tb/``) and checkpoints: ``checkpoints/latest.pt`` and
+``model_<steps>.pt`` (atomic, :meth:`dexrl.runs.lifecycle.Run.save_checkpoint`) hold the SB3
+zip as bytes and the VecNormalize statistics as tensors, so that a policy is always loaded
+with the observation scaling it was trained with and a resumed run continues them.
 """
 
 from __future__ import annotations
@@ -22,6 +17,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +32,6 @@ VARIANTS: dict[str, tuple[str, ...]] = {
     "notouch": ("task.touch=false", "task.sparse=false"),
 }
 """``--variant`` → the task settings it stands for (recorded in run.json as task fields)."""
-INFO_KEYS = ("rotation", "is_success")
 
 
 @dataclass(frozen=True)
@@ -91,23 +86,19 @@ class Config:
 
 PRESETS: dict[str, Config] = {
     "paper": Config(),
-    # Deviations for a 2-core CPU (100k-step runs of the full variant, seed 0, evaluated on
-    # 3 seeds × 3 episodes with mean actions; docs/tasks/pen-spin.md):
-    # - n_steps 2048 / batch 512: n_steps 8192 gives only 24 updates in 200k steps, 2048 97;
-    # - log_std_init −1 (std 0.37): with std 1 the noise itself spins the pen and PPO learned
-    #   a mean action that does nothing on its own;
-    # - normalize: per-step rewards span 0.1 to −60 (the reverse penalty of noisy actions);
-    # - and the task's clock observation (the cpu task preset).
-    # Tried and dropped: log_std_init −2 (never spins), ent_coef 0 and gSDE (the mean action
-    # still does nothing).
+    # for a 2-core CPU (100k-step runs, docs/tasks/pen-spin.md): n_steps 2048 (97 updates in
+    # 200k steps, not 24); log_std_init −1 (with std 1 the noise itself spins the pen and the
+    # mean action learned does nothing); normalize (rewards span 0.1 to −60); and the task's
+    # clock. Dropped: log_std_init −2 (never spins), ent_coef 0, gSDE.
     "cpu": Config(n_steps=2048, batch_size=512, log_std_init=-1.0, normalize=True),
 }
-PPOConfig = Config  # the name earlier scripts import
 
 
 def variant_of(task_cfg) -> str:
     """The variant a task config is: ``notouch``, ``sparse`` or ``full``."""
-    return "notouch" if not task_cfg.touch else ("sparse" if task_cfg.sparse else "full")
+    if not getattr(task_cfg, "touch", True):
+        return "notouch"
+    return "sparse" if getattr(task_cfg, "sparse", False) else "full"
 
 
 class _Variant(argparse.Action):
@@ -127,26 +118,20 @@ def train_parser(task: str) -> argparse.ArgumentParser:
     return p
 
 
-def torch_threads() -> int:
-    """One torch thread by default: a small MLP, and extra threads contend with the physics."""
-    return int(os.environ.get("DEXRL_TORCH_THREADS", "1"))
-
-
 # ---------------------------------------------------------------------------------- env
 class SB3VecEnv(VecEnv):
     """A BatchEnv as an SB3 ``VecEnv``: observation group ``policy`` (float32), actions in
-    [−1, 1], same-step autoreset with ``terminal_observation`` and ``TimeLimit.truncated``;
-    the ended episode's ``rotation`` / ``is_success`` in its info. The batch means of the
-    weighted reward terms and metrics (``extras["log"]``) are summed for the callback."""
+    [−1, 1], same-step autoreset with ``terminal_observation`` and ``TimeLimit.truncated``,
+    and the ended episode's final metrics (``rotation``, ``is_success``, …) in its info. The
+    batch means of the weighted reward terms and metrics (``extras["log"]``) are summed for
+    the callback (:meth:`pop_log`)."""
 
     def __init__(self, env) -> None:
-        self.env = env
+        self.env, self.render_mode, self._actions = env, None, None
         n_obs = env.get_observations()["policy"].shape[-1]
         obs_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, shape=(env.num_actions,), dtype=np.float32)
-        self.render_mode = None
         super().__init__(env.num_envs, obs_space, act_space)
-        self._actions = None
         self.log_keys: list[str] = []
         self.log_sum: torch.Tensor | None = None
         self.log_count = 0
@@ -176,12 +161,11 @@ class SB3VecEnv(VecEnv):
         infos: list[dict] = [{} for _ in range(self.num_envs)]
         if done.any():
             final = self._np(extras["final_obs"]["policy"])
-            fm = {k: extras["final_metrics"][k].cpu().numpy() for k in INFO_KEYS}
+            fm = {k: v.cpu().numpy() for k, v in extras["final_metrics"].items()}
             limit = (truncated & ~terminated).cpu().numpy()
             for i in np.flatnonzero(done):
                 infos[i] = {"terminal_observation": final[i], "TimeLimit.truncated": bool(limit[i]),
-                            "rotation": float(fm["rotation"][i]),
-                            "is_success": bool(fm["is_success"][i] > 0)}  # fmt: skip
+                            **{k: float(v[i]) for k, v in fm.items()}}  # fmt: skip
         return self._np(obs["policy"]), rew.cpu().numpy().astype(np.float32), done, infos
 
     def pop_log(self) -> dict[str, float]:
@@ -195,9 +179,10 @@ class SB3VecEnv(VecEnv):
     def close(self) -> None:
         self.env.close()
 
+    # one BatchEnv holds every world: attributes and methods are the env's
     def get_attr(self, name, indices=None):
-        obj = self if name == "render_mode" else self.env
-        return [getattr(obj, name)] * len(self._get_indices(indices))
+        return [getattr(self if name == "render_mode" else self.env, name)] * len(
+            self._get_indices(indices))  # fmt: skip
 
     def set_attr(self, name, value, indices=None) -> None:
         setattr(self.env, name, value)
@@ -210,14 +195,17 @@ class SB3VecEnv(VecEnv):
 
 
 def make_venv(run, n_envs: int, seed: int, *, threads: int = 1, task_cfg=None):
-    """The VecMonitor-wrapped :class:`SB3VecEnv` of a run's task, hand and config."""
+    """The VecMonitor-wrapped :class:`SB3VecEnv` of a run's task, hand, config, backend and
+    device."""
     from stable_baselines3.common.vec_env import VecMonitor
 
     from dexrl import registry
 
     cfg = run.cfg.task if task_cfg is None else task_cfg
-    env = registry.make_env(run.task, n_envs, run.hand, cfg, seed=seed, nthread=threads)
-    return VecMonitor(SB3VecEnv(env), info_keywords=INFO_KEYS)
+    env = registry.make_env(run.task, n_envs, run.hand, cfg, seed=seed, nthread=threads,
+                            backend=run.meta.get("backend", "cpu"),
+                            device=run.meta.get("device", "cpu"))  # fmt: skip
+    return VecMonitor(SB3VecEnv(env))
 
 
 # ---------------------------------------------------------------------------------- ckpts
@@ -230,9 +218,10 @@ def vecnormalize_state(vn) -> dict:
     out.update(norm_obs=bool(vn.norm_obs), norm_reward=bool(vn.norm_reward))
     for name in ("obs_rms", "ret_rms"):
         rms = getattr(vn, name)
-        out[name] = {"mean": torch.as_tensor(np.asarray(rms.mean, dtype=np.float64)),
-                     "var": torch.as_tensor(np.asarray(rms.var, dtype=np.float64)),
-                     "count": float(rms.count)}  # fmt: skip
+        out[name] = {
+            k: torch.as_tensor(np.asarray(getattr(rms, k), np.float64)) for k in ("mean", "var")
+        }
+        out[name]["count"] = float(rms.count)
     return out
 
 
@@ -262,18 +251,18 @@ def save(run, model, periodic: bool = True) -> None:
         run.save_checkpoint(state, f"model_{model.num_timesteps}")
 
 
-def load_model(run, checkpoint=None, env=None, **kwargs):
+def load_model(run, checkpoint=None, device: str = "cpu", **kwargs):
     """(SB3 PPO model, VecNormalize state or None) of a run's checkpoint (default latest)."""
     from stable_baselines3 import PPO
 
-    from dexrl.runs.lifecycle import CheckpointError
+    from dexrl.runtime import CheckpointError
 
     ck = run.load_checkpoint(checkpoint)
     if run.cfg.learner.normalize and not ck.get("vecnormalize"):
         raise CheckpointError(f"'{run.dir}' was trained with normalize but its checkpoint has "
                               f"no VecNormalize statistics")  # fmt: skip
     try:
-        model = PPO.load(io.BytesIO(ck["sb3_zip"]), env=env, device="cpu", **kwargs)
+        model = PPO.load(io.BytesIO(ck["sb3_zip"]), device=device, **kwargs)
     except (KeyError, ValueError) as e:
         raise CheckpointError(f"checkpoint of '{run.dir}' does not hold an SB3 model ({e})") from e
     return model, ck.get("vecnormalize")
@@ -290,13 +279,13 @@ def _callback(run, cfg: Config, metrics, budget_s: float, quiet: bool):
             self.t0, self.last_ckpt = time.time(), self.num_timesteps
             self.t_prev = float(metrics.rows[-1].get("time_s") or 0) if metrics.rows else 0.0
             self.pending: dict[str, float] = {}
-            self.rot: list[float] = []
-            self.angle = run.cfg.task.success_metric_angle
+            self.rot: list[float] = []  # final rotation (rad) of the episodes of a rollout
+            self.angle = getattr(run.cfg.task, "success_metric_angle", math.inf)
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", []):
-                if "episode" in info:
-                    self.rot.append(float(info["rotation"]))
+                if "episode" in info and "rotation" in info:
+                    self.rot.append(info["rotation"])
             if self.num_timesteps - self.last_ckpt >= cfg.checkpoint_every:
                 save(run, self.model)
                 self.last_ckpt = self.num_timesteps
@@ -338,7 +327,7 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
 
 
-def make_model(cfg: Config, venv, seed: int, tb: str, verbose: int):
+def make_model(cfg: Config, venv, seed: int, tb: str, verbose: int, device: str = "cpu"):
     from stable_baselines3 import PPO
 
     return PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
@@ -347,29 +336,32 @@ def make_model(cfg: Config, venv, seed: int, tb: str, verbose: int):
                ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
                use_sde=cfg.use_sde, sde_sample_freq=cfg.sde_sample_freq,
                policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init},
-               tensorboard_log=tb, seed=seed, verbose=verbose, device="cpu")  # fmt: skip
+               tensorboard_log=tb, seed=seed, verbose=verbose, device=device)  # fmt: skip
 
 
 def train(run, args) -> int:
     """SB3's ``learn`` for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from dexrl.runs.lifecycle import sigterm_as_interrupt
+    from dexrl.runtime import sigterm_as_interrupt
 
     cfg: Config = run.cfg.learner
-    torch.set_num_threads(torch_threads())
+    # one torch thread by default: a small MLP, and extra threads contend with the physics
+    torch.set_num_threads(int(os.environ.get("DEXRL_TORCH_THREADS", "1")))
     threads = args.threads or (1 if cfg.n_envs == 1 else os.cpu_count() or 1)
     venv = make_venv(run, cfg.n_envs, run.seed, threads=threads)
     resumed = run.checkpoint_path().is_file()
     tb, verbose = str(run.dir / "tb"), 0 if args.quiet else 1
     if resumed:
-        model, vn = load_model(run, tensorboard_log=tb, verbose=verbose)
+        model, vn = load_model(run, device=run.meta.get("device", "cpu"), tensorboard_log=tb,
+                               verbose=verbose)  # fmt: skip
         venv = restore_vecnormalize(venv, vn) if vn else venv
         model.set_env(venv)
+        model.set_random_seed(run.seed + model.num_timesteps)  # new episodes, not a replay
     else:
         if cfg.normalize:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
-        model = make_model(cfg, venv, run.seed, tb, verbose)
+        model = make_model(cfg, venv, run.seed, tb, verbose, run.meta.get("device", "cpu"))
     metrics = run.metrics()
     metrics.truncate_after("timesteps", model.num_timesteps)
     end = args.timesteps or cfg.total_timesteps
@@ -401,7 +393,8 @@ def train(run, args) -> int:
 # ---------------------------------------------------------------------------------- eval
 class Actor:
     """A trained policy as the evaluation uses it: ``actor(obs [N, O], step) → [N, A]``, with
-    the run's frozen observation scaling (VecNormalize) applied first."""
+    the run's frozen observation scaling (VecNormalize) applied first. ``act``, ``reset``,
+    ``obs_groups``, ``obs_dims`` and ``num_actions`` are what :mod:`dexrl.pretrained` needs."""
 
     def __init__(self, model, vecnorm: dict | None, deterministic: bool = True) -> None:
         self.model, self.deterministic = model, deterministic
@@ -412,6 +405,9 @@ class Actor:
             self.mean = rms["mean"].numpy()
             self.std = np.sqrt(rms["var"].numpy() + vecnorm["epsilon"])
             self.clip = vecnorm["clip_obs"]
+        self.obs_groups, self.obs_dims = ["policy"], {"policy": n}
+        self.num_actions = int(model.action_space.shape[0])
+        self.checkpoint_info = {"timesteps": int(model.num_timesteps)}
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         return np.clip((obs - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
@@ -419,31 +415,31 @@ class Actor:
     def __call__(self, obs: np.ndarray, step: int = 0) -> np.ndarray:
         return self.model.predict(self.normalize(obs), deterministic=self.deterministic)[0]
 
+    def act(self, arrays: dict) -> np.ndarray:
+        """One env's observation groups (1-D arrays) → its action [A]."""
+        return self(np.asarray(arrays["policy"], dtype=np.float32)[None])[0]
+
+    def reset(self) -> None:
+        """An MLP policy keeps no state."""
+
 
 def load_actor(run, env=None, checkpoint=None, deterministic: bool = True) -> Actor:
-    """The trained policy of ``run`` (a Run, a run folder or ``pretrained:NAME``); ``env``
-    (unused: SB3 keeps the spaces in its zip) is there for the learner interface."""
-    if isinstance(run, (str, os.PathLike)):
-        from dexrl.runs.lifecycle import open_target
-
-        run = open_target(run)[0]
+    """The trained policy of ``run`` (a :class:`dexrl.runs.lifecycle.Run`, also a shipped one);
+    ``env`` is unused (SB3 keeps the spaces in its zip)."""
     model, vn = load_model(run, checkpoint)
-    actor = Actor(model, vn, deterministic)
-    actor.checkpoint_info = {"timesteps": int(model.num_timesteps)}
-    return actor
+    return Actor(model, vn, deterministic)
 
 
-def export_main(target: str, argv: list[str]) -> int:
+def export_main(run, out_dir, argv: list[str]) -> int:
     """``dexrl export RUN``: the actor (mean action) as TorchScript, obs [B, O] → action [B, A];
     the frozen observation scaling of a ``normalize`` run is baked in (raw observations in)."""
     from dexrl.runs.common import atomic_write_bytes
-    from dexrl.runs.lifecycle import CheckpointError, open_target
+    from dexrl.runtime import CheckpointError
 
     p = argparse.ArgumentParser(prog="dexrl export RUN", description=export_main.__doc__)
     p.add_argument("--out", default=None, help="file (default: RUN/export/policy.pt)")
     a = p.parse_args(argv)
     try:
-        run, out_dir = open_target(target)
         actor = load_actor(run)
     except CheckpointError as e:
         print(f"dexrl export: {e}", file=sys.stderr)
@@ -464,14 +460,15 @@ def export_main(target: str, argv: list[str]) -> int:
             return torch.clamp(self.action_net(self.extractor(x)), -1.0, 1.0)
 
     n_obs = policy.observation_space.shape[0]
-    with torch.no_grad():
+    buf = io.BytesIO()
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit, still the format here
         scripted = torch.jit.trace(Exported().eval(), torch.zeros(1, n_obs))
         probe = np.random.default_rng(0).normal(size=(8, n_obs)).astype(np.float32)
         err = float(np.abs(scripted(torch.as_tensor(probe)).numpy() - actor(probe)).max())
-    out = Path(a.out) if a.out else out_dir / "export" / "policy.pt"
+        torch.jit.save(scripted, buf)
+    out = Path(a.out) if a.out else Path(out_dir) / "export" / "policy.pt"
     out.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    torch.jit.save(scripted, buf)
     atomic_write_bytes(out, buf.getvalue())
     print(f"dexrl: wrote {out} (max |Δaction| against SB3's predict {err:.1e})")
     return 0

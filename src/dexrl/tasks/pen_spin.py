@@ -1,31 +1,56 @@
-"""Pen spinning (SPEC.md §4): phases, rotation about the pen axis, named reward terms, metrics.
+"""Pen spinning (docs/tasks/pen-spin.md): a Shadow hand rolls a pen about its own axis.
 
-Pure functions over batched numpy arrays (batch dimension first, ``[B, ...]``); nothing here
-steps the simulator, so a vector env can call them on all its worlds at once. numpy, not torch:
-the pen-spinning system is a single-world Gymnasium env (SPEC.md §4, Stable-Baselines3), where a
-torch round trip per step would cost more than the maths.
+Batched torch over the N worlds of a ``Sim`` (the task contract of :mod:`dexrl.envs.core`);
+the task never steps the simulator. Conventions: MuJoCo quaternions ``wxyz``; the pen is a
+cylinder along its body z axis lying across the fingers of an upward-facing hand; "rotation"
+is the twist about that axis, accumulated step by step per world so that it can pass π.
+Positive rotation is the roll towards the palm: flexing the fingers tilts the surface under the
+pen and the pen rolls down it; pushing with the thumb and the fingertips rolls it further.
 
-Conventions: MuJoCo quaternions ``wxyz``; the pen is a cylinder along its body z axis, lying
-across the fingers of an upward-facing hand; "rotation" is the twist about that axis,
-accumulated step by step so that it can pass π. Positive rotation is the roll the pen makes
-towards the palm (see :mod:`dexrl.envs.pen_spin`).
+The scene (:func:`pen_spin_scene`): the hand — Menagerie ``shadow_hand`` when available, else
+the procedural ``shadow-like`` hand — palm up, its palm site at the world origin (x: little →
+thumb, y: wrist → fingers, z: palm normal); a free pen across the fingers, body z = world +x,
+so that its *start* (body +z) faces the index and thumb, its *end* (body −z) the little
+finger; touch sensors on the five fingertips and on three thirds of the pen (start, middle,
+end) — 8 values —, framepos / framequat / framezaxis sensors of the pen, and one MuJoCo ``contact``
+sensor per fingertip (distal body) against the pen geom, reporting up to
+:data:`CONTACT_SLOTS` contact points: the finger × pen-third contact matrix of every world is
+read from ``sensordata`` in torch (no loop over contacts), each point classed by its position
+along the pen axis.
+
+Observation ``policy``: hand joint positions, pen quaternion, the 8 touch values as
+log(1 + N) (``touch=False`` drops them: the no-touch baseline), with ``clock_hz`` > 0 a clock
+(episode progress and sin/cos of a ``clock_hz`` rhythm; not in the paper's observation).
+``critic`` adds privileged state. Action: the actuators named in ``actuators`` (default
+:data:`KEY_ACTUATORS`) in [−1, 1], scaled to their ctrlrange; the others hold :data:`REST`
+(or 0 clipped to range). Episodes last 1000 steps and end early on a drop or a success.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import functools
+import hashlib
+import math
+from dataclasses import dataclass, field, fields
 
+import mujoco
 import numpy as np
+import torch
 
-from dexrl.tasks.rotations import quat_mul
+from dexrl.models import scenes
+from dexrl.models.hands import HandSpec
+from dexrl.tasks.base import EndReason, Reset, StepResult
 
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 PEN_SITES = ("start", "middle", "end")
 TOUCH_NAMES = tuple(f"touch_{f}" for f in FINGERS) + tuple(f"touch_pen_{s}" for s in PEN_SITES)
 """The 8 touch values, in observation order: 5 fingertips then the 3 pen sites."""
+PEN_BODY = "pen"
+PEN_GEOM = "pen_geom"
+PEN_JOINT = "pen_free"
 
-# SPEC.md §4: the episode is cut in 5 time phases, each expecting one finger on given pen
-# sites: index → start, thumb → middle/start, middle → middle, ring → end/middle,
+# docs/tasks/pen-spin.md: the episode is cut in 5 time phases, each expecting one finger on
+# given pen sites: index → start, thumb → middle/start, middle → middle, ring → end/middle,
 # little → end. Bonus +10, the thumb up to +15 (15 on the middle, 10 on the start).
 PHASES: tuple[tuple[str, dict[str, float]], ...] = (
     ("index", {"start": 10.0}),
@@ -36,6 +61,19 @@ PHASES: tuple[tuple[str, dict[str, float]], ...] = (
 )
 PHASE_TERMS = tuple(f"phase_{finger}" for finger, _ in PHASES)
 REWARD_TERMS = ("rotation", *PHASE_TERMS, "smooth_spin", "reverse", "drop", "drift", "success")
+
+# "7 key joints of thumb, index, middle, ring, little" (docs/tasks/pen-spin.md): the thumb's
+# opposition (THJ5) and flexion (THJ4) bring its tip onto the pen; each finger's proximal
+# flexion (J3) tilts the surface under the pen; the index also gets its distal flexion.
+KEY_ACTUATORS: dict[str, tuple[str, ...]] = {
+    "shadow-like": ("A_THJ5", "A_THJ4", "A_FFJ3", "A_FFJ2", "A_MFJ3", "A_RFJ3", "A_LFJ3"),
+    "shadow_hand": ("rh_A_THJ5", "rh_A_THJ4", "rh_A_FFJ3", "rh_A_FFJ0", "rh_A_MFJ3",
+                    "rh_A_RFJ3", "rh_A_LFJ3"),
+}  # fmt: skip
+
+REST: dict[str, float] = {}
+"""The ctrl of actuators a policy does not drive (missing → 0 clipped to the ctrlrange, a flat
+hand; the thumb then lies beside the palm, clear of the pen)."""
 
 
 def phase_bonus_table() -> np.ndarray:
@@ -52,20 +90,74 @@ EXPECTED = BONUS > 0
 """[5, 5, 3]: which (finger, site) contacts each phase expects."""
 
 
+def default_hand() -> str:
+    """``shadow_hand`` when the Menagerie model is available, else ``shadow-like``."""
+    from dexrl.models import menagerie
+
+    return "shadow_hand" if menagerie.available("shadow_hand") else "shadow-like"
+
+
+# ---------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class PenSceneConfig:
+    """The pen and the physics of the scene (docs/tasks/pen-spin.md)."""
+
+    pen_radius: float = 0.008
+    """Pen radius (m)."""
+    pen_half_length: float = 0.06
+    """Half the pen length (m): it spans index to little finger."""
+    pen_mass: float = 0.015
+    """Pen mass (kg)."""
+    pen_y: float = 0.06
+    """Where the pen is dropped along the fingers, palm frame (m): near the knuckles."""
+    drop_z: float = 0.03
+    """Height above the palm plane the pen is dropped from when the start state is made (m)."""
+    friction: float = 1.0
+    """Sliding friction of the pen."""
+    timestep: float = 0.002
+    """Physics step (s)."""
+    substeps: int = 10
+    """Physics steps per control step (control at 50 Hz)."""
+    touch_radius: float = 0.016
+    """Radius of the fingertip touch zones (m)."""
+    settle_time: float = 10.0
+    """Longest time (s) the dropped pen is left to settle into the start state; settling stops
+    earlier once the pen is at rest (after a fixed 1 s the pen still rolled, and a zero action
+    then rolled it by −1.3 rad over ~6 s)."""
+
+
+def _default_weights() -> dict[str, float]:
+    return {"rotation": 20.0, **{t: 1.0 for t in PHASE_TERMS}, "smooth_spin": 0.1,
+            "reverse": 1.0, "drop": 50.0, "drift": 20.0, "success": 100.0}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class PenSpinConfig:
-    """Task parameters and reward weights (SPEC.md §4); every number is overridable."""
+    """Everything that defines pen spinning but the hand (docs/tasks/pen-spin.md)."""
 
+    actuators: tuple[str, ...] = ()
+    """Actuators the policy drives; empty → :data:`KEY_ACTUATORS` of the hand. A string
+    ``"a,b"`` is accepted and split."""
+    touch: bool = True
+    """Include the 8 touch values in the observation (False: the no-touch baseline)."""
+    init_noise: float = 0.005
+    """Uniform noise (m) on the pen's initial position along its axis at reset."""
+    clock_hz: float = 0.0
+    """0 (the paper's observation): no clock. > 0: append the episode progress step/max_steps
+    (which tells the policy the reward phase) and sin/cos(2π · clock_hz · t). Used by the
+    ``cpu`` preset: without a time input a deterministic policy has no rhythm to drive a
+    finger gait with."""
+    sparse: bool = False
+    """Reward success only (the sparse-reward baseline): every other weight counts as 0."""
     max_episode_steps: int = 1000
-    """Episode length in control steps (SPEC.md §4)."""
+    """Episode length in control steps."""
     num_phases: int = 5
-    """Time phases the episode is cut into (SPEC.md §4); must equal len(PHASES)."""
+    """Time phases the episode is cut into; must equal len(PHASES)."""
     success_tolerance: float = 0.24
-    """Success when the rotation reaches π − this (rad); 0.24 ⇒ ≈ 2.902 rad (SPEC.md §4), just
-    above the evaluation's 2.9 rad, so that an episode the env ends as a success always counts
-    as one (with 0.25 ⇒ 2.892 rad an episode could end "successful" and score 0)."""
+    """Success when the rotation reaches π − this (rad); 0.24 ⇒ ≈ 2.902 rad, just above the
+    evaluation's 2.9 rad, so that an episode ended as a success always counts as one."""
     success_metric_angle: float = 2.9
-    """Rotation (rad) counted as a success by the evaluation protocol (SPEC.md §4)."""
+    """Rotation (rad) counted as a success by the evaluation protocol."""
     drop_height: float = -0.04
     """The pen has dropped when its centre is this far below the palm plane (m)."""
     drift_margin: float = 0.06
@@ -76,126 +168,266 @@ class PenSpinConfig:
     """Width (rad/s) of the smooth-spin bell."""
     contact_threshold: float = 1e-3
     """Touch value (N) above which a sensor counts as touching."""
-    weights: dict[str, float] = field(
-        default_factory=lambda: {
-            "rotation": 20.0,
-            **{t: 1.0 for t in PHASE_TERMS},
-            "smooth_spin": 0.1,
-            "reverse": 1.0,
-            "drop": 50.0,
-            "drift": 20.0,
-            "success": 100.0,
-        }
-    )
+    weights: dict[str, float] = field(default_factory=_default_weights)
     """Term → weight; the reward is Σ weight · term. Penalty terms are negative before weights."""
-    sparse: bool = False
-    """Reward success only (the sparse-reward baseline, SPEC.md §4)."""
+    scene: PenSceneConfig = field(default_factory=PenSceneConfig)
+
+    def __post_init__(self) -> None:
+        act = self.actuators
+        if isinstance(act, str):
+            act = tuple(a.strip() for a in act.split(",") if a.strip())
+        object.__setattr__(self, "actuators", tuple(act))
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"PenSpinConfig.{f.name} must be finite, got {v}")
+        if self.num_phases != len(PHASES):
+            raise ValueError(
+                f"num_phases must be {len(PHASES)} (the phase table), got {self.num_phases}"
+            )
+        if self.max_episode_steps < 1 or self.scene.substeps < 1:
+            raise ValueError("max_episode_steps and scene.substeps must be >= 1")
+        if set(self.weights) != set(REWARD_TERMS):
+            raise ValueError(f"weights must name exactly the terms {list(REWARD_TERMS)}, "
+                             f"got {list(self.weights)}")  # fmt: skip
+        if self.clock_hz < 0 or self.init_noise < 0:
+            raise ValueError("clock_hz and init_noise must be >= 0")
 
 
-def phase_of(step: np.ndarray, max_steps: int, num_phases: int = 5) -> np.ndarray:
+PRESETS: dict[str, PenSpinConfig] = {
+    "paper": PenSpinConfig(),
+    # the clock: without it the deterministic policy reached 1.35 rad / 17 % success (100k
+    # steps, seed 0), with it 1.96 rad / 56 % (docs/tasks/pen-spin.md)
+    "cpu": PenSpinConfig(clock_hz=1.0),
+}
+
+
+# ---------------------------------------------------------------------------------- scene
+def hand_key(hand: HandSpec) -> str:
+    return "shadow_hand" if hand.source == "menagerie" else "shadow-like"
+
+
+CONTACT_SLOTS = 8
+"""Contact points each fingertip's contact sensor reports. A fingertip is one convex geom and
+MuJoCo makes 1 to 4 contacts per geom pair (4 at most in 3000 random, deeply
+penetrating poses of the Menagerie hand); 8 leaves room."""
+
+
+def _contact_sensor(scene, name: str, tip_body: str) -> None:
+    # intprm: (data fields as a bit mask, reduce, num). Each of the `num` slots holds
+    # [found, pos x, y, z]: found = matches before truncation (0 in an empty slot), pos the
+    # contact point (world frame); reduce 0 ("none"): the first matches in mjData.contact order
+    fld = mujoco.mjtConDataField
+    mask = (1 << int(fld.mjCONDATA_FOUND)) | (1 << int(fld.mjCONDATA_POS))
+    scene.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT,
+                     objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=PEN_GEOM,
+                     reftype=mujoco.mjtObj.mjOBJ_BODY, refname=tip_body,
+                     intprm=[mask, 0, CONTACT_SLOTS])  # fmt: skip
+
+
+def pen_spin_scene(hand: HandSpec, cfg: PenSceneConfig) -> mujoco.MjSpec:
+    """The pen-spinning scene (see the module doc string)."""
+    scene = mujoco.MjSpec()
+    scene.modelname = f"pen_spin_{hand.name}"
+    scene.compiler.degree = False
+    scene.option.timestep = cfg.timestep
+    scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    scenes.attach_hand(scene, hand)
+    r, h = cfg.pen_radius, cfg.pen_half_length
+    z0 = -0.003 + r + 0.002  # the fingers' palmar surface is ~3 mm below the palm plane
+    quat = [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]  # body z = world +x
+    pen = scene.worldbody.add_body(name=PEN_BODY, pos=[0.0, cfg.pen_y, z0], quat=quat)
+    pen.add_freejoint(name=PEN_JOINT)
+    pen.add_geom(name=PEN_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, h, 0],
+                 mass=cfg.pen_mass, rgba=[0.1, 0.3, 0.9, 1], condim=4,
+                 friction=[cfg.friction, 0.005, 0.0001])  # fmt: skip
+    pen.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.001, r * 0.5, h * 0.98],
+                 pos=[r * 0.95, 0, 0], contype=0, conaffinity=0, mass=0,
+                 rgba=[1, 1, 1, 1])  # a stripe, so that the roll shows in renders  # fmt: skip
+    # start (body +z, thumb side), middle, end (body −z, little side): a third each
+    third = 2 * h / 3
+    for name, z in zip(PEN_SITES, (third, 0.0, -third), strict=True):
+        pen.add_site(name=f"pen_{name}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                     size=[r * 1.6, r * 1.6, third / 2], pos=[0, 0, z], group=4,
+                     rgba=[1, 0, 0, 0.1])  # fmt: skip
+    scenes.add_touch_sensors(scene, hand, radius=cfg.touch_radius)
+    for name in PEN_SITES:
+        scene.add_sensor(name=f"touch_pen_{name}", type=mujoco.mjtSensor.mjSENS_TOUCH,
+                         objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"pen_{name}")  # fmt: skip
+    for kind, typ in (("pos", mujoco.mjtSensor.mjSENS_FRAMEPOS),
+                      ("quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT),
+                      ("axis", mujoco.mjtSensor.mjSENS_FRAMEZAXIS)):  # fmt: skip
+        scene.add_sensor(name=f"pen_{kind}", type=typ, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                         objname=PEN_BODY)  # fmt: skip
+    for f in FINGERS:
+        _contact_sensor(scene, f"contact_{f}", scene.site(hand.fingertips[f]).parent.name)
+    scenes.add_visuals(scene, lookat=(0.0, cfg.pen_y, 0.0))
+    return scene
+
+
+def check_actuators(names, valid: list[str]) -> tuple[str, ...]:
+    """Refuse unknown actuator names, naming them and listing the valid ones."""
+    names = tuple(names)
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise ValueError(f"unknown actuator(s) {bad}; valid actuators: {', '.join(valid)}")
+    if not names:
+        raise ValueError(f"actuators must name at least one; valid actuators: {', '.join(valid)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"actuators listed twice in {list(names)}")
+    return names
+
+
+_SETTLED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def settled_start(model: mujoco.MjModel, ctrl: np.ndarray, cfg: PenSceneConfig):
+    """The start state (qpos [nq], ctrl [nu]), computed once per model and ctrl (cached).
+
+    The hand first moves to the pose ``ctrl`` (a zero action) commands with the pen held
+    clear above it; then the pen is dropped across the fingers and left to settle, rolling
+    into the crease between the flexed fingers and the palm, until it is at rest (checked
+    every 0.1 s, twice in a row, after ≥ 1 s; at most ``settle_time``). From there a zero action
+    does nothing and a rotation needs the fingers to roll the pen.
+    """
+    size = mujoco.mj_sizeModel(model)
+    buf = np.zeros(size, dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    key = (hashlib.sha1(buf.tobytes()).hexdigest(), ctrl.tobytes(), cfg.pen_y, cfg.drop_z,
+           cfg.settle_time)  # fmt: skip
+    if key in _SETTLED:
+        return tuple(a.copy() for a in _SETTLED[key])
+    d = mujoco.MjData(model)
+    j = model.joint(PEN_JOINT)
+    qa, da = int(j.qposadr[0]), int(j.dofadr[0])
+    palm_pos, palm_rot = palm_frame(model)
+    d.ctrl[:] = ctrl
+    held = d.qpos[qa : qa + 7].copy()
+    held[2] = 0.5
+    dt = model.opt.timestep
+    for _ in range(int(0.5 / dt)):
+        d.qpos[qa : qa + 7] = held
+        d.qvel[da : da + 6] = 0
+        mujoco.mj_step(model, d)
+    d.qpos[qa : qa + 3] = palm_pos + palm_rot @ np.array([0.0, cfg.pen_y, cfg.drop_z])
+    d.qvel[da : da + 6] = 0
+    chunk, still = max(1, int(0.1 / dt)), 0
+    for i in range(max(1, int(cfg.settle_time / (chunk * dt)))):
+        mujoco.mj_step(model, d, nstep=chunk)
+        v = d.qvel[da : da + 6]
+        still = still + 1 if (np.abs(v[:3]).max() < 1e-3 and np.abs(v[3:]).max() < 1e-2) else 0
+        if still >= 2 and (i + 1) * chunk * dt >= 1.0:
+            break
+    _SETTLED[key] = (d.qpos.copy(), d.ctrl.copy())
+    return tuple(a.copy() for a in _SETTLED[key])
+
+
+def palm_frame(model: mujoco.MjModel, site: str = "palm") -> tuple[np.ndarray, np.ndarray]:
+    """(position [3], rotation [3, 3]) of the palm site; the hand is fixed, so once."""
+    d = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, d)
+    sid = model.site(site).id
+    return d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3).copy()
+
+
+# ---------------------------------------------------------------------------------- maths
+_CONSTANTS = {"bonus": BONUS, "zsign": (1.0, -1.0, 1.0, -1.0)}
+_CACHE: dict[tuple, torch.Tensor] = {}
+
+
+def _const(name: str, device: torch.device, dtype=torch.float32) -> torch.Tensor:
+    """A constant tensor, made once per device and dtype (not at every step)."""
+    key = (name, device, dtype)
+    if key not in _CACHE:
+        _CACHE[key] = torch.as_tensor(np.asarray(_CONSTANTS[name]), dtype=dtype, device=device)
+    return _CACHE[key]
+
+
+def phase_of(step: torch.Tensor, max_steps: int, num_phases: int = 5) -> torch.Tensor:
     """step: [B] (0-based) → phase index [B] in [0, num_phases)."""
-    return np.minimum(np.asarray(step) * num_phases // max_steps, num_phases - 1).astype(np.int64)
+    return torch.clamp(torch.as_tensor(step) * num_phases // max_steps, max=num_phases - 1).long()
 
 
-def _twist(q: np.ndarray) -> np.ndarray:
-    """q: [B, 4] (body-frame rotation) → signed twist about body z [B] in (−π, π]."""
-    w = q[:, 0] * np.sign(q[:, 0] + (q[:, 0] == 0))  # the same rotation with w ≥ 0
-    z = q[:, 3] * np.sign(q[:, 0] + (q[:, 0] == 0))
-    return 2.0 * np.arctan2(z, w)
+def axis_rotation_step(q_prev: torch.Tensor, q_cur: torch.Tensor) -> torch.Tensor:
+    """Rotation about the pen's own axis between two world orientations [B, 4] → Δθ [B]
+    (rad): the twist about body z of ``q_prev⁻¹ ⊗ q_cur`` (swing-twist decomposition), in
+    (−π, π]. Summed over steps it gives the total rotation, which may exceed π."""
+    w = (q_prev * q_cur).sum(-1)  # the w and z components of q_prev⁻¹ ⊗ q_cur
+    z = (q_prev * q_cur.flip(-1) * _const("zsign", q_cur.device, q_cur.dtype)).sum(-1)
+    return 2.0 * torch.atan2(torch.where(w < 0, -z, z), w.abs())  # the same rotation, w ≥ 0
 
 
-def axis_rotation_step(q_prev: np.ndarray, q_cur: np.ndarray) -> np.ndarray:
-    """Rotation about the pen's own axis between two orientations.
-
-    q_prev, q_cur: [B, 4] world orientations of the pen → Δθ [B] (rad): the twist about the
-    body z axis of ``q_prev⁻¹ ⊗ q_cur`` (swing-twist decomposition). Summed over steps it gives
-    the total rotation, which may exceed π.
-    """
-    conj = q_prev * np.array([1.0, -1.0, -1.0, -1.0])
-    return _twist(quat_mul(conj, q_cur))
-
-
-def pen_axis(q: np.ndarray) -> np.ndarray:
+def pen_axis(q: torch.Tensor) -> torch.Tensor:
     """q: [B, 4] → the pen's axis (body z) in the world [B, 3]."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)), axis=-1)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)), -1)
 
 
-def phase_bonus(contacts: np.ndarray, phase: np.ndarray, paid: np.ndarray) -> np.ndarray:
-    """The five phase contact bonuses (SPEC.md §4), each paid at most once per phase.
+def phase_bonus(contacts: torch.Tensor, phase: torch.Tensor, paid: torch.Tensor) -> torch.Tensor:
+    """The five phase contact bonuses, each paid at most once per phase (episode).
 
-    contacts: [B, 5 fingers, 3 sites] bool (finger f touches pen site s this step);
-    phase: [B] current phase; paid: [B, 5] bool, bonuses already paid (updated in place).
-    → [B, 5] bonus per phase term this step (only the current phase's column can be non-zero;
-    the bonus is the largest among the expected sites touched, e.g. the thumb 15 on the middle).
+    contacts: [B, 5 fingers, 3 sites] bool; phase: [B]; paid: [B, 5] bool, bonuses paid
+    already (updated in place). → [B, 5] bonus per phase term this step: only the current
+    phase's column can be non-zero, the largest bonus among the expected sites touched.
     """
-    b = np.arange(contacts.shape[0])
-    table = BONUS[phase]  # [B, 5, 3]
-    value = np.where(contacts, table, 0.0).reshape(contacts.shape[0], -1).max(axis=1)
-    out = np.zeros(paid.shape)
-    fresh = (value > 0) & ~paid[b, phase]
-    out[b, phase] = np.where(fresh, value, 0.0)
-    paid[b, phase] |= fresh
-    return out
+    table = _const("bonus", contacts.device)[phase]  # [B, 5, 3]
+    value = torch.where(contacts, table, 0.0).flatten(1).amax(1)
+    col = phase[:, None]
+    before = paid.gather(1, col)
+    fresh = (value[:, None] > 0) & ~before
+    paid.scatter_(1, col, before | fresh)
+    return torch.zeros(paid.shape, device=contacts.device).scatter_(1, col, value[:, None] * fresh)
 
 
-def reward_terms(
-    d_theta: np.ndarray,
-    dt: float,
-    pen_pos: np.ndarray,
-    contacts: np.ndarray,
-    phase: np.ndarray,
-    paid: np.ndarray,
-    rotation: np.ndarray,
-    cfg: PenSpinConfig,
-) -> dict[str, np.ndarray]:
-    """Every reward term, unweighted, [B] each (SPEC.md §4).
-
-    d_theta: [B] rotation about the pen axis this step (rad); dt: control period (s);
-    pen_pos: [B, 3] pen centre in the palm frame (palm centre at 0, z the palm normal);
-    contacts: [B, 5, 3] bool; phase: [B]; paid: [B, 5] (updated in place); rotation: [B]
-    total rotation after this step (rad).
-
-    - ``rotation``: Δθ, progress about the pen axis (rad).
-    - ``phase_<finger>``: the phase contact bonus (+10, thumb up to +15), once per phase.
-    - ``smooth_spin``: exp(−((ω − ω*)/σ)²) with ω = Δθ/dt: rewards a steady forward spin.
-    - ``reverse``: −max(0, −ω) (rad/s): penalises backward motion.
-    - ``drop``: −1 when the pen is below ``drop_height``.
-    - ``drift``: −max(0, ‖pen_xy‖ − drift_margin) (m) from the palm centre.
-    - ``success``: 1 when the rotation reaches π − ``success_tolerance``.
-    """
-    omega = d_theta / dt
-    bonus = phase_bonus(contacts, phase, paid)
-    terms = {"rotation": d_theta}
-    for i, name in enumerate(PHASE_TERMS):
-        terms[name] = bonus[:, i]
-    terms["smooth_spin"] = np.exp(-(((omega - cfg.target_speed) / cfg.speed_width) ** 2))
-    terms["reverse"] = -np.maximum(0.0, -omega)
-    terms["drop"] = -dropped(pen_pos, cfg).astype(np.float64)
-    terms["drift"] = -np.maximum(0.0, np.linalg.norm(pen_pos[:, :2], axis=1) - cfg.drift_margin)
-    terms["success"] = succeeded(rotation, cfg).astype(np.float64)
-    return terms
-
-
-def total_reward(terms: dict[str, np.ndarray], cfg: PenSpinConfig) -> np.ndarray:
-    """Σ weight · term [B]; with ``cfg.sparse`` only the success term counts."""
-    if cfg.sparse:
-        return cfg.weights["success"] * terms["success"]
-    return sum(cfg.weights[k] * v for k, v in terms.items())
-
-
-def dropped(pen_pos: np.ndarray, cfg: PenSpinConfig) -> np.ndarray:
+def dropped(pen_pos: torch.Tensor, cfg: PenSpinConfig) -> torch.Tensor:
     """pen_pos: [B, 3] in the palm frame → [B] bool."""
     return pen_pos[:, 2] < cfg.drop_height
 
 
-def succeeded(rotation: np.ndarray, cfg: PenSpinConfig) -> np.ndarray:
-    """rotation: [B] total rotation (rad) → [B] bool: ≥ π − tolerance (SPEC.md §4)."""
-    return rotation >= np.pi - cfg.success_tolerance
+def succeeded(rotation: torch.Tensor, cfg: PenSpinConfig) -> torch.Tensor:
+    """rotation: [B] total rotation (rad) → [B] bool: ≥ π − tolerance."""
+    return rotation >= math.pi - cfg.success_tolerance
 
 
-def touch_accuracy(contacts: np.ndarray, phases: np.ndarray) -> float:
-    """Share of finger–pen contacts made in the phase that expects them (SPEC.md §4).
+def reward_terms(d_theta, dt: float, pen_pos, contacts, phase, paid, rotation,
+                 cfg: PenSpinConfig) -> dict[str, torch.Tensor]:  # fmt: skip
+    """Every reward term, unweighted, [B] each (docs/tasks/pen-spin.md "Reward").
+
+    d_theta: [B] rotation about the pen axis this step (rad); dt: control period (s);
+    pen_pos: [B, 3] pen centre in the palm frame; contacts: [B, 5, 3] bool; phase: [B];
+    paid: [B, 5] (updated in place); rotation: [B] total rotation after this step (rad).
+
+    ``rotation`` Δθ; ``phase_<finger>`` the phase bonus (+10, thumb up to +15), once per
+    phase; ``smooth_spin`` exp(−((ω − ω*)/σ)²), ω = Δθ/dt; ``reverse`` −max(0, −ω);
+    ``drop`` −1 below ``drop_height``; ``drift`` −max(0, ‖pen_xy‖ − drift_margin);
+    ``success`` 1 when the rotation reaches π − ``success_tolerance``.
+    """
+    omega = d_theta / dt
+    bonus = phase_bonus(contacts, phase, paid)
+    terms = {"rotation": d_theta, **dict(zip(PHASE_TERMS, bonus.unbind(1), strict=True))}
+    terms["smooth_spin"] = torch.exp(-(((omega - cfg.target_speed) / cfg.speed_width) ** 2))
+    terms["reverse"] = -torch.clamp(-omega, min=0.0)
+    terms["drop"] = -dropped(pen_pos, cfg).float()
+    terms["drift"] = -torch.clamp(pen_pos[:, :2].norm(dim=-1) - cfg.drift_margin, min=0.0)
+    terms["success"] = succeeded(rotation, cfg).float()
+    return terms
+
+
+def weights_of(cfg: PenSpinConfig) -> dict[str, float]:
+    """The weight of every term; with ``cfg.sparse`` only success counts."""
+    if cfg.sparse:
+        return {k: (v if k == "success" else 0.0) for k, v in cfg.weights.items()}
+    return dict(cfg.weights)
+
+
+def total_reward(terms: dict[str, torch.Tensor], cfg: PenSpinConfig) -> torch.Tensor:
+    """Σ weight · term [B] (what BatchEnv computes from :attr:`PenSpinTask.weights`)."""
+    w = weights_of(cfg)
+    return sum(w[k] * v for k, v in terms.items())
+
+
+def touch_accuracy(contacts, phases) -> float:
+    """Share of finger–pen contacts made in the phase that expects them.
 
     contacts: [T, 5, 3] bool over an episode; phases: [T] → accuracy in [0, 1] (0 when no
     contact was made at all). A contact counts once per step per (finger, site) pair.
@@ -205,3 +437,214 @@ def touch_accuracy(contacts: np.ndarray, phases: np.ndarray) -> float:
     if total == 0:
         return 0.0
     return float((contacts & EXPECTED[np.asarray(phases)]).sum() / total)
+
+
+# ---------------------------------------------------------------------------------- task
+@dataclass
+class PenSpinState:
+    """What the task reads from the simulator, [N, …] float32."""
+
+    joint_pos: torch.Tensor  # [N, J]
+    pen_pos: torch.Tensor  # [N, 3] world (framepos sensor)
+    pen_quat: torch.Tensor  # [N, 4] world, wxyz (framequat sensor)
+    pen_axis: torch.Tensor  # [N, 3] world (framezaxis sensor)
+    pen_linvel: torch.Tensor  # [N, 3]
+    pen_angvel: torch.Tensor  # [N, 3]
+    touch: torch.Tensor  # [N, 8] raw touch values (N), TOUCH_NAMES order
+    contact_slots: torch.Tensor  # [N, 5 fingers, CONTACT_SLOTS, 4]: found, point (world)
+    third: float  # L/6 (m): the pen thirds' boundaries along its axis
+
+    @functools.cached_property
+    def contacts(self) -> torch.Tensor:
+        """[N, 5 fingers, 3 thirds] bool: fingertip f touches the pen's third s (start: the
+        contact point lies more than L/6 along the pen axis from its centre, L the pen
+        length; end: less than −L/6; middle: between)."""
+        slots = self.contact_slots
+        rel = slots[..., 1:] - self.pen_pos[:, None, None, :]
+        z = (rel * self.pen_axis[:, None, None, :]).sum(-1)  # [N, 5, S]
+        start, end = z > self.third, z < -self.third
+        hit = torch.stack((start, ~(start | end), end), -1) & (slots[..., :1] > 0)
+        return hit.any(2)
+
+
+class PenSpinTask:
+    """Rotation, phases and rewards of pen spinning for N worlds (see the module doc)."""
+
+    name = "pen-spin"
+
+    @staticmethod
+    def scene(hand: HandSpec, cfg: PenSpinConfig) -> mujoco.MjSpec:
+        return pen_spin_scene(hand, cfg.scene)
+
+    def __init__(self, hand: HandSpec, sim, num_envs: int, cfg: PenSpinConfig | None = None,
+                 device: str | torch.device = "cpu") -> None:  # fmt: skip
+        self.cfg = cfg = cfg or PenSpinConfig()
+        self.hand = hand
+        model = self.model = sim.model
+        self.num_envs = n = num_envs
+        self.device = dev = torch.device(device)
+        obj = mujoco.mjtObj
+
+        def tensor(x, dtype=torch.float32):
+            return torch.as_tensor(np.asarray(x), dtype=dtype, device=dev)
+
+        valid = [model.actuator(i).name for i in range(model.nu)]
+        self.actuators = check_actuators(cfg.actuators or KEY_ACTUATORS[hand_key(hand)], valid)
+        act = np.array([sim.name2id(obj.mjOBJ_ACTUATOR, a) for a in self.actuators])
+        rng = model.actuator_ctrlrange
+        rest = np.clip([REST.get(a, 0.0) for a in valid], rng[:, 0], rng[:, 1])
+        self.act_ids = tensor(act, torch.long)
+        # ctrl and the start state in float64, as MuJoCo has them (the dynamics of a rolling
+        # pen are chaotic: a float32 rounding of the start state changes a 400-step episode)
+        f64 = torch.float64
+        self.ctrl_lo, self.ctrl_hi = tensor(rng[act, 0], f64), tensor(rng[act, 1], f64)
+        self.rest_ctrl = tensor(rest, f64)
+        jid = [sim.name2id(obj.mjOBJ_JOINT, j) for j in hand.joints]
+        self.joint_qadr = tensor(model.jnt_qposadr[jid], torch.long)
+        pj = sim.name2id(obj.mjOBJ_JOINT, PEN_JOINT)
+        self.pen_qadr, self.pen_dadr = int(model.jnt_qposadr[pj]), int(model.jnt_dofadr[pj])
+
+        def adr(name, dim):
+            return int(model.sensor_adr[sim.name2id(obj.mjOBJ_SENSOR, name)]) + np.arange(dim)
+
+        # every sensor value the task reads, gathered at once: pos 3, quat 4, axis 3, touch 8,
+        # then the contact slots (5 × CONTACT_SLOTS × 4)
+        self.sensor_idx = tensor(np.concatenate(
+            [adr("pen_pos", 3), adr("pen_quat", 4), adr("pen_axis", 3)]
+            + [adr(t, 1) for t in TOUCH_NAMES]
+            + [adr(f"contact_{f}", 4 * CONTACT_SLOTS) for f in FINGERS]), torch.long)  # fmt: skip
+        self.third = cfg.scene.pen_half_length / 3
+        palm_pos, palm_rot = palm_frame(model, hand.palm_site)
+        self.palm_pos, self.palm_rot = tensor(palm_pos), tensor(palm_rot)
+        ctrl0 = rest.copy()
+        ctrl0[act] = rng[act, 0] + 0.5 * (rng[act, 1] - rng[act, 0])  # a zero action, as
+        # action_to_ctrl computes it (the settling is chaotic: a rounding changes the start)
+        qpos0, ctrl0 = settled_start(model, ctrl0, cfg.scene)
+        self.start_qpos, self.start_ctrl = tensor(qpos0, f64), tensor(ctrl0, f64)
+        self.start_quat = self.start_qpos[self.pen_qadr + 3 : self.pen_qadr + 7].float()
+        self.expected = tensor(EXPECTED, torch.bool)
+        self.num_actions = len(self.actuators)
+        self.substeps = cfg.scene.substeps
+        self.max_episode_steps = cfg.max_episode_steps
+        self.control_dt = cfg.scene.timestep * cfg.scene.substeps
+        self.weights = weights_of(cfg)
+        self.rotation = torch.zeros(n, device=dev)
+        self.prev_quat = self.start_quat.repeat(n, 1)
+        self.paid = torch.zeros((n, len(PHASES)), dtype=torch.bool, device=dev)
+        self.episode_steps = torch.zeros(n, dtype=torch.long, device=dev)
+        self.last_state: PenSpinState | None = None
+        """The state the last :meth:`evaluate` saw (before any autoreset): for recordings."""
+        self.last_phase = torch.zeros(n, dtype=torch.long, device=dev)
+        """The phase of the step :meth:`evaluate` last scored."""
+
+    # ---------------------------------------------------------------------------- reading
+    def read(self, sim) -> PenSpinState:
+        """Simulator views (float64 on cpu, float32 on warp) → PenSpinState (float32 copies)."""
+        sd = sim.sensordata[:, self.sensor_idx].float()
+        d, n = self.pen_dadr, sd.shape[0]
+        v = sim.qvel[:, d : d + 6].to(torch.float32, copy=True)
+        return PenSpinState(
+            joint_pos=sim.qpos[:, self.joint_qadr].float(),
+            pen_pos=sd[:, 0:3],
+            pen_quat=sd[:, 3:7],
+            pen_axis=sd[:, 7:10],
+            pen_linvel=v[:, :3],
+            pen_angvel=v[:, 3:],
+            touch=sd[:, 10:18],
+            contact_slots=sd[:, 18:].view(n, len(FINGERS), CONTACT_SLOTS, 4),
+            third=self.third,
+        )
+
+    def pen_pos_palm(self, st: PenSpinState) -> torch.Tensor:
+        """Pen centre in the palm frame [N, 3]."""
+        return (st.pen_pos - self.palm_pos) @ self.palm_rot
+
+    # ---------------------------------------------------------------------------- resets
+    def sample_reset(self, ids: torch.Tensor, generator: torch.Generator) -> Reset:
+        """The settled start state with U(−init_noise, init_noise) on the pen's position along
+        its axis (world x: the pen stays in its crease); per-world counters cleared."""
+        k = ids.numel()
+        qpos = self.start_qpos.repeat(k, 1)
+        noise = torch.rand(k, generator=generator, device=self.device, dtype=torch.float64) * 2 - 1
+        qpos[:, self.pen_qadr] += self.cfg.init_noise * noise
+        # out of place: the last StepResult's metrics and state still refer to the old tensors
+        self.rotation = self.rotation.index_fill(0, ids, 0.0)
+        self.prev_quat = self.prev_quat.index_copy(0, ids, self.start_quat.expand(k, 4))
+        self.paid[ids] = False
+        self.episode_steps[ids] = 0
+        cols = torch.arange(qpos.shape[1], device=self.device)
+        return Reset(qpos_cols=cols, qpos=qpos, ctrl=self.start_ctrl.repeat(k, 1))
+
+    # ---------------------------------------------------------------------------- actions
+    def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
+        """action [N, A] in [−1, 1] → ctrl [N, nu]: driven actuators over their ctrlrange, the
+        others at REST."""
+        a = torch.clamp(action.double(), -1.0, 1.0)
+        ctrl = self.rest_ctrl.repeat(a.shape[0], 1)
+        ctrl[:, self.act_ids] = self.ctrl_lo + (a + 1.0) * 0.5 * (self.ctrl_hi - self.ctrl_lo)
+        return ctrl
+
+    # ---------------------------------------------------------------------------- maths
+    def evaluate(self, st: PenSpinState, generator: torch.Generator) -> StepResult:
+        """Accumulate the rotation, pay the phase bonuses; terms, ends and metrics."""
+        cfg = self.cfg
+        d_theta = axis_rotation_step(self.prev_quat, st.pen_quat)
+        self.prev_quat = st.pen_quat
+        self.rotation = self.rotation + d_theta
+        phase = phase_of(self.episode_steps, cfg.max_episode_steps, cfg.num_phases)
+        contacts = st.contacts
+        terms = reward_terms(d_theta, self.control_dt, self.pen_pos_palm(st), contacts, phase,
+                             self.paid, self.rotation, cfg)  # fmt: skip
+        self.episode_steps += 1
+        self.last_state, self.last_phase = st, phase
+        drop, success = terms["drop"] < 0, terms["success"] > 0
+        terminated = drop | success
+        truncated = (self.episode_steps >= cfg.max_episode_steps) & ~terminated
+        reason = torch.where(drop, int(EndReason.DROP), torch.where(
+            success, int(EndReason.SUCCESS), torch.where(
+                truncated, int(EndReason.TIME_LIMIT), int(EndReason.RUNNING)))).to(torch.int8)  # fmt: skip
+        num = contacts.flatten(1).sum(1).float()
+        expected = (contacts & self.expected[phase]).flatten(1).sum(1).float()
+        metrics = {
+            "rotation": self.rotation,
+            "phase": phase.float(),
+            "is_success": terms["success"],
+            "dropped": -terms["drop"],
+            "num_contacts": num,
+            "num_expected_contacts": expected,
+        }
+        return StepResult(terms, terminated, truncated, reason, metrics)
+
+    def observe(self, st: PenSpinState) -> dict[str, torch.Tensor]:
+        """``policy``: joints, pen quat, log1p(touch) (with ``touch``), clock (``clock_hz`` >
+        0). ``critic``: policy + pen position (palm frame), pen velocities, rotation so far
+        and episode progress."""
+        progress = self.episode_steps.float() / self.cfg.max_episode_steps
+        parts = [st.joint_pos, st.pen_quat]
+        if self.cfg.touch:
+            parts.append(torch.log1p(st.touch))
+        if self.cfg.clock_hz > 0:
+            w = (2 * math.pi * self.cfg.clock_hz * self.control_dt) * self.episode_steps.float()
+            parts.append(torch.stack((progress, torch.sin(w), torch.cos(w)), -1))
+        policy = torch.cat(parts, -1)
+        critic = torch.cat((policy, self.pen_pos_palm(st), st.pen_linvel, 0.1 * st.pen_angvel,
+                            self.rotation[:, None], progress[:, None]), -1)  # fmt: skip
+        return {"policy": policy, "critic": critic}
+
+    def info(self, st: PenSpinState) -> dict[str, torch.Tensor]:
+        """Per-world Gymnasium info entries. The adapters add the terms and the metrics, and a
+        metric of the same name (``rotation``, ``phase``, ``is_success``, ``dropped``) then
+        gives the value of the step just taken (of the ended episode, on an autoreset)."""
+        pen_pos = self.pen_pos_palm(st)
+        out = {
+            "pen_pos": st.pen_pos,
+            "pen_quat": st.pen_quat,
+            "rotation": self.rotation,
+            "phase": phase_of(self.episode_steps, self.cfg.max_episode_steps, self.cfg.num_phases),
+            "step": self.episode_steps,
+            "contacts": st.contacts,
+            "is_success": succeeded(self.rotation, self.cfg),
+            "dropped": dropped(pen_pos, self.cfg),
+        }
+        out.update({name: st.touch[:, i] for i, name in enumerate(TOUCH_NAMES)})
+        return out

@@ -1,0 +1,209 @@
+"""``dexrl eval | plot | play`` for pen-spinning runs and shipped policies (docs/tasks/pen-spin.md
+"Evaluation").
+
+``dexrl eval RUN`` runs the protocol (:mod:`dexrl.eval.pen_spin`) on rows: the scripted
+phase-timed gait, the scripted wave gait, the random policy (on the run's hand and task
+settings, full reward and touch on) and the run's PPO policy, plus ``--rows RUN2 ...``;
+tables go to ``RUN/eval/eval.{csv,md}``. ``dexrl plot RUN...`` draws the training curves and,
+per run, the per-fingertip touch over one episode and the finger × pen-third contact heat map
+(``RUN/plots/``). ``dexrl play RUN`` rolls one episode: its metrics, and a video with
+``--video``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from dexrl.eval import pen_spin as ev
+from dexrl.runs.lifecycle import CheckpointError, open_target
+
+ROW_NAMES = {"full": "PPO (full)", "sparse": "PPO (sparse reward)", "notouch": "PPO (no touch)"}
+
+
+def make_env(run, num_envs: int, *, seed: int = 0, threads: int = 1, task_cfg=None):
+    """A BatchEnv of the run's task, hand and config (``task_cfg`` overrides it)."""
+    from dexrl import registry
+
+    cfg = run.cfg.task if task_cfg is None else task_cfg
+    return registry.make_env(run.task, num_envs, run.hand, cfg, seed=seed, nthread=threads)
+
+
+def row_name(run) -> str:
+    from dexrl.learners.sb3_ppo import variant_of
+
+    return ROW_NAMES[variant_of(run.cfg.task)]
+
+
+def evaluate_rows(targets: list[str], cfg: ev.EvalConfig, deterministic: bool = True,
+                  threads: int = 1, baselines=ev.BASELINES) -> dict:  # fmt: skip
+    """The baseline rows (on the first run's hand and task, full reward, touch on), then one
+    PPO row per run or shipped policy."""
+    from dexrl.learners import sb3_ppo
+
+    runs = [open_target(t)[0] for t in targets]
+    base_cfg = replace(runs[0].cfg.task, touch=True, sparse=False)
+    results = {}
+    for name in baselines:
+        results[name] = ev.evaluate(
+            lambda n: make_env(runs[0], n, threads=threads, task_cfg=base_cfg),
+            lambda env, seed, name=name: ev.baseline(name, env, seed), cfg)  # fmt: skip
+    for run in runs:
+        actor = sb3_ppo.load_actor(run, deterministic=deterministic)
+        name = row_name(run) + ("" if deterministic else ", sampled actions")
+        while name in results:
+            name += "'"
+        results[name] = ev.evaluate(lambda n, run=run: make_env(run, n, threads=threads),
+                                    lambda env, seed, actor=actor: actor, cfg)  # fmt: skip
+    return results
+
+
+def eval_main(target: str, argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="dexrl eval RUN", description=__doc__.splitlines()[0])
+    p.add_argument("--rows", nargs="*", default=[], metavar="RUN", help="more runs as rows")
+    p.add_argument("--episodes", type=int, default=5, help="episodes per seed")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--out", default=None, help="folder for eval.csv / eval.md (default RUN/eval)")
+    p.add_argument("--stochastic", action="store_true", help="sample PPO actions (not the mean)")
+    p.add_argument("--threads", type=int, default=1, help="physics threads")
+    a = p.parse_args(argv)
+    if a.episodes < 1:
+        print("dexrl eval: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    cfg = ev.EvalConfig(seeds=tuple(a.seeds), episodes=a.episodes, max_steps=a.max_steps)
+    try:
+        _, out_dir = open_target(target)
+        results = evaluate_rows([target, *a.rows], cfg, not a.stochastic, a.threads)
+    except CheckpointError as e:
+        print(f"dexrl eval: {e}", file=sys.stderr)
+        return 2
+    csv_path, md_path = ev.write_tables(results, a.out or out_dir / "eval")
+    print(ev.to_markdown(results))
+    print(f"dexrl: wrote {csv_path} and {md_path}")
+    return 0
+
+
+CURVES = {
+    "reward": "rollout/ep_rew_mean",
+    "KL": "train/approx_kl",
+    "entropy": "train/entropy_loss",
+    "value loss": "train/value_loss",
+    "rotation": "rollout/ep_rotation",
+}
+
+
+def plot_main(targets: list[str], argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="pen-spinning plots")
+    p.add_argument("--out", default=None, help="folder for the PNGs (default: FIRST_RUN/plots)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed for the touch plots")
+    p.add_argument("--max-steps", type=int, default=None)
+    a = p.parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dexrl.learners import sb3_ppo
+    from dexrl.runs import common
+    from dexrl.tasks import pen_spin as task
+
+    try:
+        opened = [open_target(t) for t in targets]
+    except CheckpointError as e:
+        print(f"dexrl plot: {e}", file=sys.stderr)
+        return 2
+    out = Path(a.out) if a.out else opened[0][1] / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(4 * len(CURVES), 3.2))
+    for run, _ in opened:  # training curves, from metrics.csv (the numbers TensorBoard has)
+        rows = common.read_metrics(run.dir)
+        for ax, (label, key) in zip(axes, CURVES.items(), strict=True):
+            pts = [(row["timesteps"], row[key]) for row in rows if key in row]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), label=run.name)
+            ax.set_title(label)
+            ax.set_xlabel("timesteps")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    written = [out / "training_curves.png"]
+    fig.savefig(written[0], dpi=90)
+    plt.close(fig)
+    for run, _ in opened:  # touch over one episode and the contact heat map, per policy
+        env = make_env(run, 1)
+        ep = ev.run_episode(env, sb3_ppo.load_actor(run), a.seed, a.max_steps, record=True)
+        dt = env.control_dt
+        env.close()
+        fig, ax = plt.subplots(figsize=(8, 3.2))
+        t = np.arange(len(ep["touch"])) * dt
+        for i, f in enumerate(task.FINGERS):
+            ax.plot(t, ep["touch"][:, i], label=f)
+        ax.set(
+            xlabel="time (s)",
+            ylabel="fingertip touch (N)",
+            title=f"{run.name}: per-fingertip touch",
+        )
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / f"touch_{run.name}.png", dpi=90)
+        plt.close(fig)
+        heat = ep["contacts"].mean(axis=0)  # [5 fingers, 3 thirds]: share of steps in contact
+        fig, ax = plt.subplots(figsize=(4.5, 4))
+        im = ax.imshow(heat, cmap="viridis", vmin=0)
+        ax.set_xticks(range(3), task.PEN_SITES)
+        ax.set_yticks(range(5), task.FINGERS)
+        ax.set_title(f"{run.name}: contact share")
+        fig.colorbar(im, ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / f"contact_heatmap_{run.name}.png", dpi=90)
+        plt.close(fig)
+        written += [out / f"touch_{run.name}.png", out / f"contact_heatmap_{run.name}.png"]
+    for w in written:
+        print(f"dexrl: wrote {w}")
+    return 0
+
+
+def play_main(target: str, argv: list[str]) -> int:
+    """Roll one episode of the policy: print its metrics; ``--video`` also writes a video."""
+    p = argparse.ArgumentParser(prog="dexrl play RUN", description=play_main.__doc__)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--video", nargs="?", const="", default=None,
+                   help="write a video (MP4 with imageio-ffmpeg, else GIF); default path "
+                        "RUN/videos/play_SEED")  # fmt: skip
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--policy", default="trained", choices=["trained", *ev.BASELINES, "zero"])
+    a = p.parse_args(argv)
+    from dexrl.learners import sb3_ppo
+
+    try:
+        run, out_dir = open_target(target)
+        env = make_env(run, 1, seed=a.seed)
+        policy = (
+            sb3_ppo.load_actor(run) if a.policy == "trained" else ev.baseline(a.policy, env, a.seed)
+        )
+    except CheckpointError as e:
+        print(f"dexrl play: {e}", file=sys.stderr)
+        return 2
+    frames: list[np.ndarray] = []
+    act = policy
+    if a.video is not None:
+
+        def act(obs, step):  # noqa: F811 - the same policy, rendering each step first
+            frames.append(env.render(0))
+            return policy(obs, step)
+
+    ep = ev.run_episode(env, act, a.seed, a.max_steps)
+    print(json.dumps({k: ep[k] for k in ev.METRICS}))
+    if a.video is not None:
+        from dexrl.eval.reorient_cli import write_video
+
+        stem = out_dir / "videos" / f"play_{a.seed}"
+        path = write_video(frames, env.control_dt, a.video or None, stem)
+        print(f"dexrl: wrote {path} ({len(frames)} frames)")
+    env.close()
+    return 0
