@@ -1,5 +1,5 @@
 """The ``dexrl`` command line: ``train | eval | plot | play | export`` (dispatched through the
-task registry by :mod:`dexrl.runs.verbs`), ``models`` and ``bench``."""
+task registry by :mod:`dexrl.verbs`), ``models`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
         return _models(rest)
     if ns.command == "bench":
         return _bench(rest)
-    from dexrl.runs import verbs
+    from dexrl import verbs
 
     return verbs.main(ns.command, rest)
 

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from dexrl.eval import pen_spin as ev
-from dexrl.runs.lifecycle import CheckpointError, open_target
+from dexrl.pretrained import open_target
+from dexrl.runtime import CheckpointError
 
 ROW_NAMES = {"full": "PPO (full)", "sparse": "PPO (sparse reward)", "notouch": "PPO (no touch)"}
 

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import torch
 
-from dexrl.runs.lifecycle import CheckpointError, open_target
+from dexrl.pretrained import open_target
+from dexrl.runtime import CheckpointError
 
 
 def eval_parser(prog: str = "dexrl eval RUN") -> argparse.ArgumentParser:

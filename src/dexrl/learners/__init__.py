@@ -1,7 +1,7 @@
 """Learner families, one module each; every module owns its training loop.
 
 A learner module provides ``Config`` (a frozen dataclass), ``PRESETS`` (named configs, at least
-``paper``), optionally ``train_parser(task)`` (extra ``dexrl train`` options), ``train(run,
+``paper``), optionally ``add_train_args(parser)`` (extra ``dexrl train`` options), ``train(run,
 args) -> int`` (the loop: rollouts, updates, logging, checkpoints, resume), ``load_actor(run,
 env, checkpoint=None)`` (a deterministic actor for evaluation; ``run`` is a
 :class:`dexrl.runs.lifecycle.Run`, also for shipped policies) and ``export_main(run, out_dir,

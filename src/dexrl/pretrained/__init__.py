@@ -9,7 +9,7 @@ inside this package, ``dexrl/pretrained/NAME/``:
 - ``metrics.csv`` (optional): its training curves.
 
 Because the folder is run-like, ``dexrl eval|play pretrained:NAME`` work as on a run folder
-(:func:`dexrl.runs.lifecycle.open_target`). From Python::
+(:func:`open_target`). From Python::
 
     import dexrl.pretrained as pretrained
 
@@ -303,4 +303,22 @@ __all__ = [
     "load",
     "load_folder",
     "names",
+    "open_target",
 ]
+
+
+PRETRAINED_PREFIX = "pretrained:"
+
+
+def open_target(target):
+    """A run folder, or a shipped policy ``pretrained:NAME`` (its outputs then go to
+    ``runs/pretrained/NAME``): (run, folder for outputs). The verbs take either."""
+    from dexrl.runs.lifecycle import Run
+
+    t = str(target)
+    if t.startswith(PRETRAINED_PREFIX):
+        name = t[len(PRETRAINED_PREFIX) :]
+        run = Run.open(folder(name))
+        return run, Path("runs") / "pretrained" / name.replace("/", "-")
+    run = Run.open(t)
+    return run, run.dir

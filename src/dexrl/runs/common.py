@@ -13,12 +13,16 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import dexrl
+from dexrl.runtime import (  # noqa: F401 - re-exported
+    atomic_torch_save,
+    atomic_write_bytes,
+    atomic_write_text,
+)
 
 RUN_META = "run.json"
 METRICS = "metrics.csv"
@@ -53,35 +57,6 @@ def new_run_dir(root: str | os.PathLike[str], task: str, name: str | None = None
         raise FileExistsError(f"run folder '{d}' exists; use --resume {d} or another --name")
     d.mkdir(parents=True)
     return d
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and ``os.replace``."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    atomic_write_bytes(path, text.encode())
-
-
-def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> None:
-    """``torch.save`` that never leaves a half-written file at ``path``."""
-    import torch
-
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def write_run_meta(run_dir: Path, task: str, config: dict[str, Any], seed: int, **extra) -> dict:

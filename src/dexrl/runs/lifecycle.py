@@ -179,6 +179,9 @@ def train_parser(task: str) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device: cpu | cuda | cuda:i")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    extra = getattr(learner_module(task), "add_train_args", None)
+    if extra is not None:  # the learner's own options (e.g. SB3's --variant)
+        extra(p)
     return p
 
 
@@ -199,25 +202,11 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
     hand = args.hand or registry.default_hand(task)
     hands.get(hand)  # unknown hands refused before any work
     cfg = resolve_config(task, args.preset, args.sets)
+    # build the task once before any folder exists: a bad setting (an unknown actuator, a
+    # value the task refuses) fails here, with nothing written
+    registry.make_env(task, 1, hand, cfg.task, nthread=1).close()
     if world > 1 and args.name is None:
         raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
     return Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
                       preset=args.preset, backend=args.backend, device=args.device,
                       world_size=world, write=rank == 0)  # fmt: skip
-
-
-PRETRAINED_PREFIX = "pretrained:"
-
-
-def open_target(target: str | os.PathLike) -> tuple[Run, Path]:
-    """A run folder, or a shipped policy ``pretrained:NAME`` (its outputs then go to
-    ``runs/pretrained/NAME``): (run, folder for outputs)."""
-    t = str(target)
-    if t.startswith(PRETRAINED_PREFIX):
-        from dexrl import pretrained
-
-        name = t[len(PRETRAINED_PREFIX) :]
-        run = Run.open(pretrained.folder(name))
-        return run, Path("runs") / "pretrained" / name.replace("/", "-")
-    run = Run.open(t)
-    return run, run.dir

@@ -144,11 +144,24 @@ def grasp_fraction(actuator: str) -> float | None:
     return None
 
 
-# Named task configs. "paper" is the seed's setting (with its errata fixed). "cpu" trains with a
-# target curriculum (targets near the cube's orientation first, widened to the whole of SO(3) as
-# they are reached): on a laptop CPU's budget uniform targets give PPO no success to learn from.
-# Evaluation always uses the paper's uniform targets.
+# Named task configs. "paper" is the seed's setting (with its errata fixed). "cpu" is the recipe
+# for a laptop CPU's budget, every departure from the paper labelled (docs/tasks/reorient.md,
+# trials in docs/tasks/reorient-trials.md):
+# - a target curriculum: targets near the cube's orientation first (≤ 0.8 rad), widened by
+#   0.1 rad whenever more than 30 % of the targets of an iteration were reached; evaluation
+#   always uses the paper's uniform SO(3) targets;
+# - relative joint targets (1/24 rad per step at |a| = 1) from a grasp posture around the cube
+#   (trial T1 against T2: on targets ≤ 0.8 rad, 0.64 consecutive successes against random's
+#   0.31 after 2.1 M steps, where absolute targets + EMA gave 0.31 against 0.30);
+# - 20 Hz control with 5 physics steps of 10 ms (the seed's own 8 s / 160 steps).
 PRESETS: dict[str, ReorientConfig] = {
     "paper": ReorientConfig(),
-    "cpu": ReorientConfig(target_max_angle=0.8, curriculum_step=0.1, curriculum_threshold=0.4),
+    "cpu": ReorientConfig(
+        target_max_angle=0.8,
+        curriculum_step=0.1,
+        curriculum_threshold=0.3,
+        reset_posture="grasp",
+        action_mode="relative",
+        scene=ReorientSceneConfig(control_hz=20.0, substeps=5),
+    ),
 }

@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 
 from dexrl import registry
+from dexrl.pretrained import open_target
 from dexrl.runs import lifecycle
 
 VERBS = ("train", "eval", "plot", "play", "export")
@@ -50,7 +51,7 @@ def main(verb: str, argv: list[str]) -> int:
     else:
         targets, opts = argv[:1], argv[1:]
     try:
-        opened = [lifecycle.open_target(t) for t in targets]
+        opened = [open_target(t) for t in targets]
     except (lifecycle.CheckpointError, KeyError) as e:
         return _fail(verb, e.args[0] if e.args else str(e))
     tasks = {run.task for run, _ in opened}
@@ -72,8 +73,7 @@ def train(task: str, argv: list[str]) -> int:
     except KeyError as e:
         return _fail("train", e.args[0])
     learner = lifecycle.learner_module(task)
-    parser = getattr(learner, "train_parser", lifecycle.train_parser)(task)
-    args = parser.parse_args(argv)
+    args = lifecycle.train_parser(task).parse_args(argv)
     try:
         run = lifecycle.open_or_create(task, args)
         return int(learner.train(run, args) or 0)
