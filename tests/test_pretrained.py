@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import shutil
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -104,9 +103,22 @@ def test_make_env_overrides(policy):
         policy.make_env(hand="some-other-hand")
 
 
-def test_sb3_loader_is_not_there_yet():
-    with pytest.raises(NotImplementedError, match="sb3-ppo"):
-        pretrained.LOADERS["sb3-ppo"](SimpleNamespace(dir="x"), None)
+def test_sb3_policy_loads_like_a_shipped_one(tmp_path):
+    """A pen-spinning run (SB3) loads through the same API as a shipped policy."""
+    from dexrl.cli import main
+
+    rc = main(["train", "pen-spin", "--hand", "shadow-like", "--run-dir", str(tmp_path),
+               "--name", "p", "--timesteps", "128", "--quiet", "--set", "n_steps=64",
+               "--set", "batch_size=32", "--set", "n_epochs=1"])  # fmt: skip
+    assert rc == 0
+    policy = pretrained.load_folder(tmp_path / "pen-spin" / "p")
+    env = policy.make_env()
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    a = policy.act(obs)
+    assert a.shape == env.action_space.shape and np.array_equal(a, policy.act(obs))
+    env.step(a)
+    env.close()
 
 
 def test_cli_eval_pretrained(tmp_path, monkeypatch):

@@ -252,11 +252,11 @@ def _load_rsl_ppo(run, task_cfg, checkpoint=None):
 
 
 def _load_sb3_ppo(run, task_cfg, checkpoint=None):
-    raise NotImplementedError(
-        f"loading '{run.dir}' (learner 'sb3-ppo'): shipped sb3-ppo policies are not supported "
-        f"yet (the SB3 learner is being rewritten; add its loader to "
-        f"dexrl.pretrained.LOADERS once it has load_actor)"
-    )
+    from dexrl.learners import sb3_ppo
+
+    actor = sb3_ppo.load_actor(run, None, checkpoint)
+    actor.task_config = task_cfg
+    return actor
 
 
 LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "sb3-ppo": _load_sb3_ppo}
