@@ -8,6 +8,7 @@ call its evaluation module; ``export`` calls the learner's exporter. Every verb 
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from dexrl import registry
@@ -59,7 +60,7 @@ def main(verb: str, argv: list[str]) -> int:
         return _fail(verb, f"runs of different tasks {sorted(tasks)}")
     entry = registry.get(tasks.pop())
     if verb == "export":  # the learner knows its models; it gets the opened run
-        return int(lifecycle.learner_module(entry.name).export_main(*opened[0], opts) or 0)
+        return int(opened[0][0].learner_module().export_main(*opened[0], opts) or 0)
     module = registry.load(entry.evaluation)
     fn = getattr(module, f"{verb}_main", None)
     if fn is None:
@@ -72,10 +73,21 @@ def train(task: str, argv: list[str]) -> int:
         registry.get(task)
     except KeyError as e:
         return _fail("train", e.args[0])
-    learner = lifecycle.learner_module(task)
-    args = lifecycle.train_parser(task).parse_args(argv)
+    # the learner's own options depend on --learner: read it first
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--learner", default=None)
+    pre.add_argument("--resume", default=None)
+    known, _ = pre.parse_known_args(argv)
+    family = known.learner
+    try:
+        if known.resume and family is None:  # a resumed run keeps its learner
+            family = lifecycle.Run.open(known.resume).learner
+        parser = lifecycle.train_parser(task, family)
+    except (lifecycle.CheckpointError, KeyError) as e:
+        return _fail(f"train {task}", e.args[0] if e.args else e)
+    args = parser.parse_args(argv)
     try:
         run = lifecycle.open_or_create(task, args)
-        return int(learner.train(run, args) or 0)
+        return int(run.learner_module().train(run, args) or 0)
     except (lifecycle.CheckpointError, ValueError, KeyError, FileExistsError) as e:
         return _fail(f"train {task}", e.args[0] if isinstance(e, KeyError) and e.args else e)

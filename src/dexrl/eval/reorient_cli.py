@@ -105,7 +105,7 @@ def evaluate_run(target, policy="trained", seeds=(42, 663, 9049), episodes=100, 
             return ev.RandomActor(env.num_actions, seed)
         if policy == "zero":
             return ev.ZeroActor(env.num_actions)
-        model = rsl_ppo.load_actor(run, env, ck_path)
+        model = run.learner_module().load_actor(run, env, ck_path)
         info.update(model.checkpoint_info)
         return ev.PolicyActor(model)
 
@@ -167,7 +167,7 @@ def play_main(target: str, argv: list[str]) -> int:
         task_cfg = replace(run.cfg.task, curriculum_step=0.0, target_max_angle=math.pi)
         env = rsl_ppo.make_env(run, 1, args.seed, threads=1, task_cfg=task_cfg)
         if args.policy == "trained":
-            actor = ev.PolicyActor(rsl_ppo.load_actor(run, env))
+            actor = ev.PolicyActor(run.learner_module().load_actor(run, env))
         elif args.policy == "random":
             actor = ev.RandomActor(env.num_actions, args.seed)
         else:

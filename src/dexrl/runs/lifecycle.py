@@ -40,19 +40,22 @@ class RunConfig:
     learner: Any
 
 
-def learner_module(task: str):
+def learner_module(task: str, family: str | None = None):
+    """The learner module of ``family``, by default the one the task's registry entry names."""
     from dexrl import learners
 
-    return learners.get(registry.get(task).learner)
+    return learners.get(family or registry.get(task).learner)
 
 
-def resolve_config(task: str, preset_name: str, sets: list[str]) -> RunConfig:
+def resolve_config(
+    task: str, preset_name: str, sets: list[str], learner: str | None = None
+) -> RunConfig:
     """Task preset + learner preset of the same name, then ``--set`` items (errors list keys).
 
     A key may be a full path (``task.scene.control_hz``, ``learner.num_envs``) or a unique
     suffix of one (``control_hz``, ``num_envs``, ``weights.dist``)."""
     task_presets = registry.presets(task)
-    learner = learner_module(task)
+    learner = learner_module(task, learner)
     valid = sorted(set(task_presets) | set(learner.PRESETS))
     if preset_name not in valid:
         raise KeyError(
@@ -76,11 +79,11 @@ class Run:
     @classmethod
     def create(cls, root, task: str, name: str | None, cfg: RunConfig, *, hand: str, seed: int,
                preset: str, backend: str = "cpu", device: str = "cpu", world_size: int = 1,
-               write: bool = True) -> Run:  # fmt: skip
+               write: bool = True, learner: str | None = None) -> Run:  # fmt: skip
         """A new run folder with its ``run.json`` (``write=False``: another rank writes it)."""
         entry = registry.get(task)
         extra = dict(
-            hand=hand, preset=preset, learner=entry.learner, backend=backend, device=device,
+            hand=hand, preset=preset, learner=learner or entry.learner, backend=backend, device=device,
             world_size=int(world_size),
         )  # fmt: skip
         config = {"task": config_mod.to_dict(cfg.task), "learner": config_mod.to_dict(cfg.learner)}
@@ -115,7 +118,8 @@ class Run:
             )
         try:
             task_cfg = config_mod.from_dict(registry.load(entry.config), conf["task"])
-            learner_cfg = config_mod.from_dict(learner_module(task).Config, conf["learner"])
+            family = meta.get("learner") or entry.learner
+            learner_cfg = config_mod.from_dict(learner_module(task, family).Config, conf["learner"])
         except (config_mod.ConfigError, TypeError, ValueError) as e:
             raise CheckpointError(f"'{p}/run.json' does not fit this dexrl ({e})") from e
         return cls(p, meta, RunConfig(task_cfg, learner_cfg))
@@ -124,6 +128,14 @@ class Run:
     @property
     def task(self) -> str:
         return self.meta["task"]
+
+    @property
+    def learner(self) -> str:
+        """The learner family that trained the run."""
+        return self.meta.get("learner") or registry.get(self.task).learner
+
+    def learner_module(self):
+        return learner_module(self.task, self.learner)
 
     @property
     def hand(self) -> str:
@@ -157,13 +169,19 @@ class Run:
         return load_checkpoint(path or self.checkpoint_path(), self.task, self.hand)
 
 
-def train_parser(task: str) -> argparse.ArgumentParser:
-    """The options every ``dexrl train TASK`` takes (a learner may add its own)."""
+def train_parser(task: str, learner: str | None = None) -> argparse.ArgumentParser:
+    """The options every ``dexrl train TASK`` takes, plus those of the learner (``--learner``,
+    default the task's own), which may add its own."""
+    from dexrl import learners
+
     entry = registry.get(task)
+    family = learner or entry.learner
     p = argparse.ArgumentParser(
         prog=f"dexrl train {task}",
-        description=f"Train {entry.description} with the '{entry.learner}' learner.",
+        description=f"Train {entry.description} with the '{family}' learner.",
     )
+    p.add_argument("--learner", default=family, choices=list(learners.LEARNERS),
+                   help=f"learner family (default for {task}: {entry.learner})")  # fmt: skip
     p.add_argument("--hand", default=None, help="hand name (`dexrl models list`)")
     p.add_argument("--preset", default="cpu", help="named settings: paper | cpu (task + learner)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
@@ -179,7 +197,7 @@ def train_parser(task: str) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device: cpu | cuda | cuda:i")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    extra = getattr(learner_module(task), "add_train_args", None)
+    extra = getattr(learner_module(task, family), "add_train_args", None)
     if extra is not None:  # the learner's own options (e.g. SB3's --variant)
         extra(p)
     return p
@@ -196,12 +214,16 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
         run = Run.open(args.resume)
         if run.task != task:
             raise CheckpointError(f"'{args.resume}' is a run of task '{run.task}', not '{task}'")
+        if getattr(args, "learner", None) not in (None, run.learner):
+            raise ValueError(
+                f"'{args.resume}' was trained by '{run.learner}', not '{args.learner}'"
+            )
         return run
     from dexrl.models import hands
 
     hand = args.hand or registry.default_hand(task)
     hands.get(hand)  # unknown hands refused before any work
-    cfg = resolve_config(task, args.preset, args.sets)
+    cfg = resolve_config(task, args.preset, args.sets, args.learner)
     # build the task once before any folder exists: a bad setting (an unknown actuator, a
     # value the task refuses) fails here, with nothing written
     registry.make_env(task, 1, hand, cfg.task, nthread=1).close()
@@ -209,4 +231,4 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
         raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
     return Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
                       preset=args.preset, backend=args.backend, device=args.device,
-                      world_size=world, write=rank == 0)  # fmt: skip
+                      world_size=world, write=rank == 0, learner=args.learner)  # fmt: skip
