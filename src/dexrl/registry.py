@@ -69,6 +69,18 @@ register(
         description="Shadow Hand pen spinning with touch and phase rewards (docs/tasks/pen-spin.md)",
     )
 )
+register(
+    TaskEntry(
+        name="rotate-z",
+        env_id="dexrl/RotateZ-v0",
+        task="dexrl.tasks.rotate_z:RotateZTask",
+        config="dexrl.tasks.rotate_z:RotateZConfig",
+        presets="dexrl.tasks.rotate_z:PRESETS",
+        learner="rsl-ppo",
+        evaluation="dexrl.eval.rotate_z_cli",
+        description="continuous in-hand cube rotation about the palm normal (docs/tasks/rotate-z.md)",
+    )
+)
 
 
 def names() -> list[str]:

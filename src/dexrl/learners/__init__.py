@@ -15,9 +15,10 @@ import importlib
 LEARNERS = {
     "rsl-ppo": "dexrl.learners.rsl_ppo",
     "sb3-ppo": "dexrl.learners.sb3_ppo",
+    "rsl-distill": "dexrl.learners.rsl_distill",
 }
-"""Family name → module. Planned: ``rsl-distill`` (DAgger student), ``rlpd`` (SAC / RLPD with a
-multi-head critic), ``fcn-q`` (pixel-wise Q-learning)."""
+"""Family name → module. Planned: ``rlpd`` (SAC / RLPD with a multi-head critic), ``fcn-q``
+(pixel-wise Q-learning)."""
 
 
 def get(name: str):

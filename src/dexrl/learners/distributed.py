@@ -24,11 +24,12 @@ def setup(device: str) -> tuple[dict | None, str]:
     return {"global_rank": rank, "local_rank": local, "world_size": world}, device
 
 
-def check_in_sync(alg, lead: bool, world: int) -> None:
-    """Data-parallel ranks must hold the same weights after training (gradients averaged)."""
+def check_in_sync(model: torch.nn.Module, lead: bool, world: int) -> None:
+    """Data-parallel ranks must hold the same weights of ``model`` (the actor or student) after
+    training (gradients averaged)."""
     import torch.distributed as dist
 
-    total = sum(p.detach().double().sum() for p in alg.actor.parameters())
+    total = sum(p.detach().double().sum() for p in model.parameters())
     lo, hi = total.clone(), total.clone()
     dist.all_reduce(lo, op=dist.ReduceOp.MIN)
     dist.all_reduce(hi, op=dist.ReduceOp.MAX)

@@ -27,7 +27,7 @@ def export_main(run, out_dir: Path, argv: list[str]) -> int:
     args = p.parse_args(argv)
     try:
         env = rsl_ppo.make_env(run, 1, 42, threads=1)
-        model = rsl_ppo.load_actor(run, env)
+        model = run.learner_module().load_actor(run, env)
     except CheckpointError as e:
         print(f"dexrl export: {e}", file=sys.stderr)
         return 2
@@ -81,7 +81,7 @@ def check_export(env, model, jit_path: Path, onnx_path: Path, steps: int = 20) -
     for _ in range(steps):
         with torch.inference_mode():
             ref = model(obs, stochastic_output=False)
-            x = obs["policy"]
+            x = torch.cat([obs[g] for g in model.obs_groups], -1)  # the groups the model reads
             a_jit = jit(x)
         worst = max(worst, float((a_jit - ref).abs().max()))
         if sess is not None:

@@ -365,7 +365,7 @@ def train(run, args) -> int:
                 writer.close()
             env.close()
     if multi_gpu and not interrupted:
-        distributed.check_in_sync(alg, lead, world)
+        distributed.check_in_sync(alg.actor, lead, world)
     if lead:
         print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
               f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip

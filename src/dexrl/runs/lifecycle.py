@@ -226,7 +226,13 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
     cfg = resolve_config(task, args.preset, args.sets, args.learner)
     # build the task once before any folder exists: a bad setting (an unknown actuator, a
     # value the task refuses) fails here, with nothing written
-    registry.make_env(task, 1, hand, cfg.task, nthread=1).close()
+    env = registry.make_env(task, 1, hand, cfg.task, nthread=1)
+    try:
+        check = getattr(learner_module(task, args.learner), "check_config", None)
+        if check is not None:  # e.g. a distillation teacher that fits this task and hand
+            check(cfg.learner, task, hand, env=env)
+    finally:
+        env.close()
     if world > 1 and args.name is None:
         raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
     return Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,

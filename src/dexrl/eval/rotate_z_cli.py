@@ -1,0 +1,261 @@
+"""``dexrl eval | plot | play`` for rotate-z runs and shipped policies (docs/tasks/rotate-z.md
+"Evaluation").
+
+``dexrl eval RUN`` runs the protocol: seeds 42, 663, 9049 × ``--episodes`` (default 20)
+full episodes each, on the run's hand and task config; it reports the mean total rotation per
+episode (rad), the mean ω_z (rad/s), drops per 100 episodes and the episode length, for the
+trained policy or (``--policy random|zero``) a baseline. Results go to ``RUN/eval/POLICY.{csv,
+md,json}``. ``dexrl plot RUN...`` draws the training curves; ``dexrl play RUN`` writes a video.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+import torch
+
+from dexrl.eval.reorient import PolicyActor, RandomActor, ZeroActor
+from dexrl.pretrained import eval_task_config, open_target
+from dexrl.runtime import CheckpointError, atomic_write_text
+
+SEEDS = (42, 663, 9049)
+EPISODES = 20
+COLUMNS = ("seed", "episodes", "rotation", "rotation_std", "angvel_z", "episode_steps",
+           "drops", "drops_per_100", "time_limits")  # fmt: skip
+CURVES = (
+    ("reward", "mean reward per step"),
+    ("final/rotation", "rotation per episode at its end (rad)"),
+    ("metrics/angvel_z", "mean ω_z (rad/s)"),
+    ("ended_by_drop", "share of ended episodes that dropped"),
+)
+"""Training curves of rotate-z (``metrics.csv`` keys → axis label)."""
+
+
+# ---------------------------------------------------------------------------------- protocol
+def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
+    """Roll ``actor`` in ``env`` (an rsl_rl VecEnv) until each env ended its quota of episodes
+    (its first ones, so that short episodes are not over-sampled) → per-episode arrays:
+    ``rotation`` (rad, signed), ``angvel_z`` (mean over the episode's steps, rad/s),
+    ``episode_steps`` and ``end_reason`` (:class:`dexrl.tasks.base.EndReason`)."""
+    n = env.num_envs
+    quota = torch.full((n,), episodes // n, dtype=torch.long)
+    quota[: episodes % n] += 1
+    count = torch.zeros(n, dtype=torch.long)
+    wz_sum = torch.zeros(n, dtype=torch.float64)
+    out: dict[str, list] = {"rotation": [], "angvel_z": [], "episode_steps": [], "end_reason": []}
+    actor.reset(None)
+    obs = env.get_observations()
+    while (count < quota).any():
+        active = count < quota
+        with torch.inference_mode():
+            obs, _, done, ex = env.step(actor(obs))
+        wz_sum += ex["metrics"]["angvel_z"].double()
+        ended = (done & active).nonzero().flatten()
+        if ended.numel():
+            steps = ex["final_episode_length"][ended]
+            out["rotation"].append(ex["final_metrics"]["rotation"][ended].double())
+            out["angvel_z"].append(wz_sum[ended] / steps.clamp(min=1))
+            out["episode_steps"].append(steps.double())
+            out["end_reason"].append(ex["end_reason"][ended].long())
+            count[ended] += 1
+        wz_sum[done] = 0
+        with torch.inference_mode():
+            actor.reset(done)
+    return {k: torch.cat(v).numpy() for k, v in out.items()}
+
+
+def summarise(ep: dict[str, np.ndarray]) -> dict:
+    """Per-episode arrays → the protocol's figures."""
+    r = ep["end_reason"]
+    e = max(1, len(r))
+    return {
+        "episodes": int(len(r)),
+        "rotation": float(np.mean(ep["rotation"])),
+        "rotation_std": float(np.std(ep["rotation"])),
+        "angvel_z": float(np.mean(ep["angvel_z"])),
+        "episode_steps": float(np.mean(ep["episode_steps"])),
+        "drops": int((r == 1).sum()),
+        "drops_per_100": 100.0 * int((r == 1).sum()) / e,
+        "time_limits": int((r == 4).sum()),
+    }
+
+
+def evaluate(make_env: Callable[[int], object], make_actor: Callable[[object, int], object], *,
+             seeds=SEEDS, episodes: int = EPISODES, progress: bool = True) -> dict:  # fmt: skip
+    """For each seed, ``episodes`` episodes in ``make_env(seed)`` with ``make_actor(env, seed)``
+    → ``{"seeds": [row…], "all": row}`` (``all`` pools the episodes of every seed)."""
+    rows, pooled = [], []
+    for s in seeds:
+        torch.manual_seed(s)
+        env = make_env(int(s))
+        ep = run_episodes(env, make_actor(env, int(s)), episodes)
+        env.close()
+        row = {"seed": int(s), **summarise(ep)}
+        rows.append(row)
+        pooled.append(ep)
+        if progress:
+            print(f"  seed {s}: {row['episodes']} episodes, rotation {row['rotation']:.2f} rad, "
+                  f"ω_z {row['angvel_z']:.3f} rad/s, steps {row['episode_steps']:.1f}, "
+                  f"drops {row['drops']}", flush=True)  # fmt: skip
+    merged = {k: np.concatenate([e[k] for e in pooled]) for k in pooled[0]}
+    return {"seeds": rows, "all": {"seed": "all", **summarise(merged)}}
+
+
+def markdown_table(result: dict, title: str = "") -> str:
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| seed | episodes | rotation / episode (rad, ± std) | mean ω_z (rad/s) | "
+              "steps / episode | drops / 100 |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in [*result["seeds"], result["all"]]:
+        lines.append(
+            f"| {r['seed']} | {r['episodes']} | {r['rotation']:.2f} ± {r['rotation_std']:.2f} | "
+            f"{r['angvel_z']:.3f} | {r['episode_steps']:.1f} | {r['drops_per_100']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_result(out_dir: Path, name: str, result: dict, title: str = "") -> dict[str, Path]:
+    """CSV, Markdown and JSON of one evaluation under ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS))
+    w.writeheader()
+    for r in [*result["seeds"], result["all"]]:
+        w.writerow({k: r[k] for k in COLUMNS})
+    paths = {k: out_dir / f"{name}.{k}" for k in ("csv", "md", "json")}
+    atomic_write_text(paths["csv"], buf.getvalue())
+    atomic_write_text(paths["md"], markdown_table(result, title))
+    atomic_write_text(paths["json"], json.dumps(result, indent=2))
+    return paths
+
+
+# ---------------------------------------------------------------------------------- verbs
+def _make_actor(run, policy: str, env, seed: int, checkpoint: str | None = None):
+    if policy == "random":
+        return RandomActor(env.num_actions, seed)
+    if policy == "zero":
+        return ZeroActor(env.num_actions)
+    return PolicyActor(run.learner_module().load_actor(run, env, checkpoint))
+
+
+def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: int = EPISODES,
+                 num_envs: int = 20, threads: int | None = None,
+                 checkpoint: str | None = None) -> dict:  # fmt: skip
+    """The protocol on a run or shipped policy (or a baseline on its hand and config); results
+    written to its ``eval/POLICY.*``."""
+    from dexrl.learners import rsl_ppo
+
+    threads = threads or os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    run, out_dir = open_target(target)
+    task_cfg = eval_task_config(run.cfg.task)
+    n = max(1, min(num_envs, episodes))
+    print(f"dexrl: evaluating {policy} policy of {target} ({episodes} episodes × seeds "
+          f"{list(seeds)})")  # fmt: skip
+    result = evaluate(
+        lambda s: rsl_ppo.make_env(run, n, s, threads=threads, task_cfg=task_cfg),
+        lambda env, s: _make_actor(run, policy, env, s, checkpoint),
+        seeds=seeds,
+        episodes=episodes,
+    )
+    mode = getattr(task_cfg, "action_mode", "?")
+    hz = task_cfg.scene.control_hz
+    title = f"rotate-z, {run.hand}, {policy} policy ({mode} actions, {hz:g} Hz)"
+    result.update(policy=policy, hand=run.hand, target=str(target))
+    paths = write_result(out_dir / "eval", policy, result, title)
+    print(markdown_table(result, title))
+    print(f"dexrl: results in {paths['md']}, {paths['csv']} and {paths['json']}")
+    return result
+
+
+def eval_main(target: str, argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="dexrl eval RUN", description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=EPISODES, help="episodes per seed")
+    p.add_argument("--seeds", default="42,663,9049", help="comma-separated seeds")
+    p.add_argument("--num-envs", type=int, default=20, help="episodes run in parallel")
+    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: latest)")
+    p.add_argument("--threads", type=int, default=None)
+    args = p.parse_args(argv)
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        print(f"dexrl eval: --seeds must be integers, got {args.seeds!r}", file=sys.stderr)
+        return 2
+    if not seeds or args.episodes < 1 or args.num_envs < 1:
+        print("dexrl eval: give seeds, and --episodes and --num-envs >= 1", file=sys.stderr)
+        return 2
+    try:
+        evaluate_run(target, args.policy, seeds, args.episodes, args.num_envs, args.threads,
+                     args.checkpoint)  # fmt: skip
+    except CheckpointError as e:
+        print(f"dexrl eval: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def plot_main(run_dirs: list[str], argv: list[str]) -> int:
+    from dexrl.eval import plots
+
+    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="training curves")
+    p.add_argument("--out", default=None, help="folder for PNGs (default: FIRST_RUN/plots)")
+    args = p.parse_args(argv)
+    out = Path(args.out) if args.out else Path(run_dirs[0]) / "plots"
+    # plots.training_curves draws the figures named in plots.CURVES (reorientation's); give it
+    # this task's for the call
+    with mock.patch.object(plots, "CURVES", CURVES):
+        written = plots.training_curves(run_dirs, out)
+    for w in written:
+        print(f"dexrl: wrote {w}")
+    return 0
+
+
+def play_main(target: str, argv: list[str]) -> int:
+    """Roll a policy in one world and write a video (MP4 with imageio-ffmpeg, else GIF)."""
+    p = argparse.ArgumentParser(prog="dexrl play RUN", description="roll out; write a video")
+    p.add_argument("--steps", type=int, default=200, help="control steps")
+    p.add_argument("--seed", type=int, default=42)
+    p.add_argument("--out", default=None, help="video file (.mp4 or .gif)")
+    p.add_argument("--width", type=int, default=480)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--camera", default="side")
+    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
+    args = p.parse_args(argv)
+    if args.steps < 1:
+        print("dexrl play: --steps must be >= 1", file=sys.stderr)
+        return 2
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    from dexrl.eval.reorient_cli import write_video
+    from dexrl.learners import rsl_ppo
+
+    try:
+        run, out_dir = open_target(target)
+        env = rsl_ppo.make_env(run, 1, args.seed, threads=1, task_cfg=eval_task_config(run.cfg.task))
+        actor = _make_actor(run, args.policy, env, args.seed)
+    except CheckpointError as e:
+        print(f"dexrl play: {e}", file=sys.stderr)
+        return 2
+    actor.reset(None)
+    obs = env.get_observations()
+    frames, total = [], 0.0
+    for _ in range(args.steps):
+        frames.append(env.render(0, width=args.width, height=args.height, camera=args.camera))
+        with torch.inference_mode():
+            obs, _, done, ex = env.step(actor(obs))
+            actor.reset(done)
+        m = ex["final_metrics"] if bool(done[0]) else ex["metrics"]
+        total = float(m["rotation"][0])
+    stem = out_dir / "videos" / f"play_{args.policy}_{args.seed}"
+    path = write_video(frames, env.control_dt, args.out, stem)
+    env.close()
+    print(f"dexrl: wrote {path} ({len(frames)} frames; rotation of the last episode {total:.2f} rad)")
+    return 0

@@ -1,0 +1,363 @@
+"""rsl_rl distillation (DAgger): a student learns the actions of a trained rsl-ppo teacher.
+
+The teacher is a finished ``rsl-ppo`` run of the same task and hand (``--set teacher=RUN``),
+its actor rebuilt from that run's learner config (``run.json``) exactly as trained, its weights
+from the run's ``latest.pt``. The student (LSTM/GRU → MLP, or an MLP) acts, the teacher labels
+every visited observation, and the update is behaviour cloning (MSE or Huber, truncated BPTT):
+rsl_rl's ``Distillation`` with ``obs_groups={"student": [...], "teacher": [...]}`` (both
+``policy`` by default; later tasks give the student its own group, e.g. point clouds).
+:func:`train` is the loop: act → step → process_env_step → update → log → checkpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from rsl_rl.algorithms import Distillation
+
+from dexrl.learners import rsl_ppo
+from dexrl.runtime import CheckpointError, distributed_info, sigterm_as_interrupt
+
+
+@dataclass(frozen=True)
+class Config:
+    """Teacher, student network and DAgger parameters."""
+
+    teacher: str = ""
+    """Run folder of a trained rsl-ppo run of the same task and hand (required; stored as an
+    absolute path). Its ``latest.pt`` gives the teacher's weights, its run.json the network."""
+    teacher_obs_group: str = "policy"
+    """Env observation group the teacher reads (rsl-ppo actors read ``policy``)."""
+    student_obs_group: str = "policy"
+    """Env observation group the student reads."""
+    rnn_type: str = "lstm"
+    """Recurrent layer of the student: "lstm" or "gru" ("none": a plain MLP student)."""
+    rnn_hidden_dim: int = 1024
+    """Hidden units of the student's recurrent layer."""
+    hidden_dims: tuple[int, ...] = (512,)
+    """Student MLP (after the recurrent layer)."""
+    activation: str = "relu"
+    """Activation of the student's MLP."""
+    obs_normalization: bool = True
+    """Running mean/std normalisation of the student's inputs (stored in checkpoints)."""
+    action_noise_std: float = 0.0
+    """Std of Gaussian noise on the student's actions while collecting (0: the student acts
+    deterministically, plain DAgger); fixed, the loss trains the mean only."""
+    num_envs: int = 4096
+    """Parallel worlds."""
+    num_steps_per_env: int = 24
+    """Rollout length per env per iteration."""
+    num_learning_epochs: int = 1
+    """Passes over a rollout per iteration."""
+    gradient_length: int = 24
+    """Steps per truncated-BPTT gradient step (a divisor of num_learning_epochs ×
+    num_steps_per_env)."""
+    learning_rate: float = 1e-3
+    """Adam learning rate."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip (0: none)."""
+    loss_type: str = "mse"
+    """Behaviour-cloning loss against the teacher's actions: "mse" or "huber"."""
+    max_iterations: int = 2000
+    """Total iterations of a run (a resumed run continues up to this count)."""
+    save_interval: int = 50
+    """Iterations between periodic checkpoints (``latest.pt`` is written every iteration)."""
+
+    def __post_init__(self) -> None:
+        if self.teacher:  # no file access here: Run.open must work when the teacher is gone
+            object.__setattr__(self, "teacher", os.path.abspath(os.path.expanduser(self.teacher)))
+        if self.rnn_type not in ("lstm", "gru", "none"):
+            raise ValueError(f"rnn_type must be 'lstm', 'gru' or 'none', got {self.rnn_type!r}")
+        if self.loss_type not in ("mse", "huber"):
+            raise ValueError(f"loss_type must be 'mse' or 'huber', got {self.loss_type!r}")
+        for name in ("num_envs", "num_steps_per_env", "num_learning_epochs", "gradient_length",
+                     "rnn_hidden_dim", "max_iterations", "save_interval"):  # fmt: skip
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.learning_rate < 1 or self.max_grad_norm < 0 or self.action_noise_std < 0:
+            raise ValueError("learning_rate must be in (0, 1), max_grad_norm and noise >= 0")
+
+
+PRESETS: dict[str, Config] = {
+    # the student as large as the paper's reorientation teacher (LSTM 1024 → FC 512), 4096
+    # envs × 24 steps, one epoch with BPTT over the whole rollout (rsl_rl's distillation lr)
+    "paper": Config(),
+    # a 2-core CPU: as many envs as rsl-ppo's cpu preset, a small LSTM
+    "cpu": Config(num_envs=256, num_steps_per_env=32, gradient_length=16, rnn_hidden_dim=128,
+                  hidden_dims=(256, 128), max_iterations=100000, save_interval=25),
+}  # fmt: skip
+
+
+def student_cfg(cfg: Config) -> dict:
+    """The student's rsl_rl model config."""
+    model = {"class_name": "RNNModel" if cfg.rnn_type != "none" else "MLPModel",
+             "hidden_dims": list(cfg.hidden_dims), "activation": cfg.activation,
+             "obs_normalization": cfg.obs_normalization}  # fmt: skip
+    if cfg.rnn_type != "none":
+        model.update(rnn_type=cfg.rnn_type, rnn_hidden_dim=cfg.rnn_hidden_dim, rnn_num_layers=1)
+    if cfg.action_noise_std > 0:
+        noise = {"init_std": cfg.action_noise_std, "std_type": "scalar"}  # fixed: no gradient
+        model["distribution_cfg"] = {"class_name": "GaussianDistribution", **noise}
+    return model
+
+
+def train_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config, multi_gpu: dict | None = None) -> dict:
+    """Config + the teacher run's learner config → rsl_rl ``train_cfg`` of ``Distillation``."""
+    return {
+        "num_steps_per_env": cfg.num_steps_per_env,
+        "obs_groups": {"student": [cfg.student_obs_group], "teacher": [cfg.teacher_obs_group]},
+        "student": student_cfg(cfg),
+        "teacher": rsl_ppo.train_cfg(teacher_cfg)["actor"],  # the teacher exactly as trained
+        "algorithm": {
+            "class_name": "Distillation",
+            "num_learning_epochs": cfg.num_learning_epochs,
+            "gradient_length": cfg.gradient_length,
+            "learning_rate": cfg.learning_rate,
+            "max_grad_norm": cfg.max_grad_norm or None,
+            "loss_type": cfg.loss_type,
+        },
+        "multi_gpu": multi_gpu,
+    }
+
+
+def make_distill(env, cfg: Config, teacher_cfg, device="cpu", multi_gpu=None) -> Distillation:
+    """rsl_rl's Distillation for ``env``; the teacher's weights are not loaded yet."""
+    obs, tcfg = env.get_observations(), train_cfg(cfg, teacher_cfg, multi_gpu)
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both models
+        return Distillation.construct_algorithm(obs, env, tcfg, str(device))
+
+
+# ---------------------------------------------------------------------------------- teacher
+def check_config(cfg: Config, task: str, hand: str, env=None):
+    """The teacher's :class:`~dexrl.runs.lifecycle.Run`, after checking that ``cfg`` can be
+    trained on ``task``/``hand`` (and, given a 1-world ``env`` of the task, that the teacher's
+    weights fit it); errors name the teacher's path."""
+    from dexrl.runs.lifecycle import Run
+
+    if not cfg.teacher:
+        raise ValueError(f"rsl-distill needs a teacher: --set teacher=RUN (a trained "
+                         f"rsl-ppo run of {task} on '{hand}')")  # fmt: skip
+    total = cfg.num_learning_epochs * cfg.num_steps_per_env
+    if total % cfg.gradient_length:
+        raise ValueError(f"gradient_length ({cfg.gradient_length}) must divide "
+                         f"num_learning_epochs × num_steps_per_env ({total})")  # fmt: skip
+    path = Path(cfg.teacher)
+    if not path.is_dir():
+        raise CheckpointError(f"teacher run folder '{path}' does not exist")
+    try:
+        teacher = Run.open(path)
+    except CheckpointError as e:
+        raise CheckpointError(f"teacher '{path}': {e}") from e
+    for what, got, want in (("task", teacher.task, task), ("hand", teacher.hand, hand),
+                            ("learner", teacher.learner, "rsl-ppo")):  # fmt: skip
+        if got != want:
+            raise CheckpointError(f"teacher '{path}' is a run of {what} '{got}', not '{want}'")
+    if not teacher.checkpoint_path().is_file():
+        raise CheckpointError(f"teacher '{path}' has no checkpoint ({teacher.checkpoint_path()})")
+    if env is not None:
+        from dataclasses import replace
+
+        from dexrl.envs.adapters import RslVecEnv
+
+        small = replace(cfg, num_envs=1, gradient_length=1, num_steps_per_env=1)
+        load_teacher(make_distill(RslVecEnv(env), small, teacher.cfg.learner), teacher)
+    return teacher
+
+
+def load_teacher(alg: Distillation, teacher) -> int:
+    """The teacher run's ``latest.pt`` into ``alg.teacher``; returns its iteration."""
+    ck = teacher.load_checkpoint()
+    try:
+        alg.load(ck, {"teacher": True}, strict=True)  # the PPO actor's state dict
+    except (RuntimeError, KeyError) as e:
+        raise CheckpointError(f"teacher '{teacher.dir}' does not fit this env ({e})") from e
+    return int(ck["iteration"])
+
+
+# ---------------------------------------------------------------------------------- ckpts
+def checkpoint_state(alg: Distillation, env, iteration: int, env_steps: int, teacher_it: int):
+    """Student, teacher and optimiser state, counters, RNGs, task state."""
+    task_state = env.task.state_dict() if hasattr(env.task, "state_dict") else {}
+    return {
+        "iteration": int(iteration),
+        "env_steps": int(env_steps),
+        "teacher_iteration": int(teacher_it),
+        **alg.save(),
+        "rng": {"torch": torch.get_rng_state(), "env": env.generator.get_state().cpu()},
+        "task_state": task_state,
+    }
+
+
+def restore(alg: Distillation, env, checkpoint: dict, rng: bool = True) -> None:
+    try:
+        alg.load(checkpoint, {"student": True, "teacher": True, "optimizer": True}, strict=True)
+    except (RuntimeError, KeyError, ValueError) as e:
+        raise CheckpointError(f"checkpoint does not match this model ({e})") from e
+    if rng:
+        torch.set_rng_state(checkpoint["rng"]["torch"])
+        env.generator.set_state(checkpoint["rng"]["env"].to(env.generator.device))
+    if hasattr(env.task, "load_state_dict"):
+        env.task.load_state_dict(checkpoint.get("task_state", {}))
+
+
+def load_actor(run, env, checkpoint: str | None = None):
+    """The trained student (rsl_rl model) of ``run`` for ``env``, in eval mode (the teacher's
+    folder is not needed)."""
+    from rsl_rl.utils import resolve_class
+
+    ck = run.load_checkpoint(checkpoint)
+    cfg: Config = run.cfg.learner
+    cls, kw = resolve_class(student_cfg(cfg))
+    groups = {"student": [cfg.student_obs_group]}
+    model = cls(env.get_observations(), groups, "student", env.num_actions, **kw).to(env.device)
+    try:
+        model.load_state_dict(ck["student_state_dict"], strict=True)
+    except (RuntimeError, KeyError) as e:
+        raise CheckpointError(f"checkpoint does not match the student ({e})") from e
+    model.eval()
+    model.checkpoint_info = {"iteration": ck["iteration"], "env_steps": ck["env_steps"]}
+    return model
+
+
+# ---------------------------------------------------------------------------------- train
+def _progress(row: dict, end_it: int | float, left_s: float) -> str:
+    left = "?" if not math.isfinite(left_s) else f"{int(left_s) // 60}m{int(left_s) % 60:02d}s"
+    return (f"it {row['iteration']:>5}/{end_it} | steps {row['env_steps']:>11,} | "
+            f"{row['steps_per_s']:>6,.0f} sps | BC loss {row['loss_behavior']:.4f} | "
+            f"rew/step {row['reward']:7.3f} | ETA {left}")  # fmt: skip
+
+
+def update(alg: Distillation) -> dict[str, float]:
+    """``alg.update()`` (behaviour cloning on the rollout), the teacher's memory kept.
+
+    rsl_rl's update resets the teacher's hidden state to the one it stored at the previous
+    update (``None``: it never runs the teacher there), so a recurrent teacher would forget
+    every ``num_steps_per_env`` steps; its PPO rollouts kept one memory per episode."""
+    memory = alg.teacher.get_hidden_state()
+    losses = alg.update()
+    alg.teacher.reset(hidden_state=memory)
+    return losses
+
+
+def train(run, args) -> int:
+    """The DAgger loop for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from dexrl.learners import distributed
+    from dexrl.learners.logger import StepLogger
+
+    cfg: Config = run.cfg.learner
+    teacher = check_config(cfg, run.task, run.hand)  # also checked before the folder exists
+    rank, _, world = distributed_info()
+    backend = run.meta.get("backend", "cpu")
+    multi_gpu, device = distributed.setup(run.meta.get("device", "cpu"))
+    threads = args.threads or max(1, (os.cpu_count() or 1) // world)
+    torch.set_num_threads(threads)
+    seed = run.seed + 1000 * rank  # each rank its own worlds
+    torch.manual_seed(seed)
+    env = rsl_ppo.make_env(run, cfg.num_envs, seed, threads=threads, backend=backend, device=device)
+    if hasattr(env.task, "desynchronise"):  # spread per-target clocks over the worlds
+        env.task.desynchronise(env.generator)
+    alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
+    try:
+        teacher_it = load_teacher(alg, teacher)
+    except CheckpointError:
+        env.close()
+        raise
+    it = env_steps = 0
+    if run.checkpoint_path().is_file():  # a resumed run: its student and its copy of the teacher
+        ck = run.load_checkpoint()
+        it, env_steps = ck["iteration"], ck["env_steps"]
+        teacher_it = ck.get("teacher_iteration", teacher_it)
+        restore(alg, env, ck, rng=rank == 0)
+        if rank > 0:
+            torch.manual_seed(seed + it)
+            env.seed(seed + it)
+        env.reset()
+    if multi_gpu:
+        alg.broadcast_parameters()
+    lead = rank == 0
+    metrics = run.metrics() if lead else None
+    if metrics is not None:
+        metrics.truncate_after("iteration", it)
+    writer = SummaryWriter(str(run.dir / "tb"), purge_step=it + 1 if it else None) if lead else None
+    n = args.iterations
+    end_it = cfg.max_iterations if n is None else min(cfg.max_iterations, it + n)
+    end_steps = args.timesteps or math.inf
+    budget = args.minutes * 60 if args.minutes is not None else math.inf
+    if lead:
+        print(f"dexrl: distilling {teacher.dir} (iteration {teacher_it}) into a student on "
+              f"{run.task}/'{run.hand}' ({cfg.num_envs} envs × {world} process(es), "
+              f"{backend}/{device}) → {run.dir}"
+              + (f" (resumed at iteration {it})" if it else ""), flush=True)  # fmt: skip
+    logger = StepLogger(env.num_envs, env.device)
+    t0, last = time.time(), 0.0
+    t_prev = float(metrics.rows[-1].get("time_s") or 0.0) if metrics and metrics.rows else 0.0
+    interrupted = False
+    obs = env.get_observations()
+    alg.train_mode()
+    with sigterm_as_interrupt():
+        try:
+            while it < end_it and env_steps < end_steps and time.time() - t0 + last <= budget:
+                ts = time.time()
+                with torch.inference_mode():
+                    for _ in range(cfg.num_steps_per_env):
+                        actions = alg.act(obs)  # the student acts, the teacher labels
+                        obs, reward, done, extras = env.step(actions)
+                        alg.process_env_step(obs, reward, done, extras)
+                        logger.process_env_step(reward, done, extras)
+                losses = update(alg)
+                it += 1
+                env_steps += cfg.num_steps_per_env * env.num_envs * world
+                last = time.time() - ts
+                row = {"iteration": it, "env_steps": env_steps,
+                       "steps_per_s": cfg.num_steps_per_env * env.num_envs * world / last,
+                       **logger.summary()}  # fmt: skip
+                row.update({f"loss_{k}": float(v) for k, v in losses.items()})
+                row["learning_rate"] = float(alg.learning_rate)
+                row["time_s"] = t_prev + time.time() - t0
+                if hasattr(env.task, "curriculum"):
+                    row.update(env.task.curriculum(row))
+                if not lead:
+                    continue
+                metrics.log(row)
+                for k, v in row.items():
+                    if k != "iteration" and isinstance(v, float) and math.isfinite(v):
+                        writer.add_scalar(k, v, it)
+                state = checkpoint_state(alg, env, it, env_steps, teacher_it)
+                run.save_checkpoint(state)
+                if it % cfg.save_interval == 0:
+                    run.save_checkpoint(state, f"model_{it}")
+                if not args.quiet:
+                    left = min((end_it - it) * last, budget - (time.time() - t0))
+                    print(_progress(row, end_it, left), flush=True)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if lead and it > 0:
+                run.save_checkpoint(checkpoint_state(alg, env, it, env_steps, teacher_it))
+            if writer is not None:
+                writer.close()
+            env.close()
+    if multi_gpu and not interrupted:
+        distributed.check_in_sync(alg.student, lead, world)
+    if lead:
+        print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
+              f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip
+    return 130 if interrupted else 0
+
+
+# ---------------------------------------------------------------------------------- export
+def export_main(run, out_dir, argv: list[str]) -> int:
+    """``dexrl export``: TorchScript + ONNX of the student, checked against PyTorch
+    (:mod:`dexrl.learners.rsl_export`)."""
+    from dexrl.learners.rsl_export import export_main as _export
+
+    return _export(run, out_dir, argv)

@@ -1,0 +1,163 @@
+"""rsl-distill end to end on a tiny budget: a tiny rsl-ppo teacher → a DAgger student → resume
+→ eval → export; bad teachers refused before any run folder is left; the behaviour-cloning
+loss falls on a fixed batch."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import fields
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from dexrl import config as config_mod
+from dexrl.cli import main
+from dexrl.learners import rsl_distill, rsl_ppo
+
+TEACHER = [
+    "--set", "num_envs=4", "--set", "num_steps_per_env=6", "--set", "rnn_hidden_dim=8",
+    "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
+    "--set", "num_mini_batches=2", "--set", "num_learning_epochs=1",
+]  # fmt: skip
+STUDENT = [
+    "--learner", "rsl-distill", "--set", "num_envs=4", "--set", "num_steps_per_env=6",
+    "--set", "gradient_length=3", "--set", "rnn_hidden_dim=8", "--set", "hidden_dims=(16,)",
+    "--quiet", "--threads", "1",
+]  # fmt: skip
+
+
+def _iterations(run):
+    with (run / "metrics.csv").open() as fh:
+        return [(int(float(r["iteration"])), r) for r in csv.DictReader(fh)]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    assert main(["train", "reorient", "--run-dir", str(root), "--name", "teacher",
+                 "--iterations", "2", "--quiet", "--threads", "1", *TEACHER]) == 0  # fmt: skip
+    teacher = root / "reorient" / "teacher"
+    assert main(["train", "reorient", "--run-dir", str(root), "--name", "student",
+                 "--iterations", "2", "--set", f"teacher={teacher}", *STUDENT]) == 0  # fmt: skip
+    return root, teacher, root / "reorient" / "student"
+
+
+def test_student_run(runs):
+    _, teacher, student = runs
+    meta = json.loads((student / "run.json").read_text())
+    assert meta["learner"] == "rsl-distill"
+    assert meta["config"]["learner"]["teacher"] == str(teacher.absolute())
+    rows = _iterations(student)
+    assert [i for i, _ in rows] == [1, 2]
+    assert float(rows[-1][1]["loss_behavior"]) >= 0 and "reward" in rows[-1][1]
+    ck = torch.load(student / "checkpoints" / "latest.pt", weights_only=True)
+    tk = torch.load(teacher / "checkpoints" / "latest.pt", weights_only=True)
+    assert ck["iteration"] == 2 and ck["env_steps"] == 2 * 4 * 6 and ck["teacher_iteration"] == 2
+    # the teacher is the PPO actor exactly as trained, and distillation left it unchanged
+    assert ck["teacher_state_dict"].keys() == tk["actor_state_dict"].keys()
+    for k, v in tk["actor_state_dict"].items():
+        assert torch.equal(ck["teacher_state_dict"][k], v), k
+
+
+def test_resume_eval_export(runs):
+    _, teacher, student = runs
+    assert main(["train", "reorient", "--resume", str(student), "--iterations", "1", "--quiet",
+                 "--threads", "1"]) == 0  # fmt: skip
+    assert [i for i, _ in _iterations(student)] == [1, 2, 3]
+    ck = torch.load(student / "checkpoints" / "latest.pt", weights_only=True)
+    assert ck["iteration"] == 3 and ck["env_steps"] == 3 * 4 * 6
+    # eval and export need the student only: the teacher's folder may be gone
+    teacher.rename(teacher.with_name("moved"))
+    try:
+        args = ["--episodes", "2", "--num-envs", "2", "--seeds", "1", "--threads", "1"]
+        assert main(["eval", str(student), *args]) == 0
+        assert json.loads((student / "eval" / "trained.json").read_text())["iteration"] == 3
+        assert main(["export", str(student)]) == 0
+        assert (student / "export" / "policy.onnx").is_file()
+    finally:
+        teacher.with_name("moved").rename(teacher)
+
+
+def test_bad_teacher_refused(runs, capsys):
+    root, teacher, student = runs
+    cases = {
+        "missing": (root / "no-such-run", "does not exist"),
+        "not-ppo": (student, "learner 'rsl-distill', not 'rsl-ppo'"),
+        "other-hand": (teacher, "hand 'shadow-like', not 'bice-like'"),
+    }
+    for name, (path, why) in cases.items():
+        extra = ["--hand", "bice-like"] if name == "other-hand" else []
+        rc = main(["train", "reorient", "--run-dir", str(root), "--name", name, *extra,
+                   "--iterations", "1", "--set", f"teacher={path}", *STUDENT])  # fmt: skip
+        err = capsys.readouterr().err
+        assert rc == 2 and str(path) in err and why in err, err
+        assert not (root / "reorient" / name).exists()
+    # a teacher that does not fit the student's env (another obs group): refused, no folder left
+    rc = main(["train", "reorient", "--run-dir", str(root), "--name", "misfit", "--set",
+               f"teacher={teacher}", "--set", "teacher_obs_group=critic", *STUDENT])  # fmt: skip
+    assert rc == 2 and "does not fit" in capsys.readouterr().err
+    assert not (root / "reorient" / "misfit").exists()
+    rc = main(["train", "reorient", "--run-dir", str(root), "--name", "none", *STUDENT])
+    assert rc == 2 and "needs a teacher" in capsys.readouterr().err
+    assert not (root / "reorient" / "none").exists()
+
+
+def test_config_documented_validated_roundtrip():
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(rsl_distill))
+    body = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "Config").body
+    documented = {b.target.id for b, nxt in zip(body, body[1:])
+                  if isinstance(b, ast.AnnAssign) and isinstance(nxt, ast.Expr)}  # fmt: skip
+    assert documented == {f.name for f in fields(rsl_distill.Config)}
+    assert set(rsl_distill.PRESETS) >= {"paper", "cpu"}
+    for bad in ({"loss_type": "l1"}, {"rnn_type": "rnn"}, {"gradient_length": 0}):
+        with pytest.raises(ValueError):
+            rsl_distill.Config(**bad)
+    cfg = rsl_distill.Config(teacher="runs/reorient/t", hidden_dims=(8, 4))
+    assert cfg.teacher == os.path.abspath("runs/reorient/t")  # resolved, never read
+    assert config_mod.from_dict(rsl_distill.Config, config_mod.to_dict(cfg)) == cfg
+
+
+class _FakeEnv:
+    num_envs, num_actions = 8, 3
+
+    def get_observations(self):
+        return TensorDict({"policy": torch.zeros(8, 5)}, batch_size=[8])
+
+
+def test_bc_loss_falls_on_a_fixed_batch():
+    torch.manual_seed(0)
+    steps = 8
+    cfg = rsl_distill.Config(teacher="x", num_envs=8, num_steps_per_env=steps,
+                             num_learning_epochs=4, gradient_length=4, rnn_hidden_dim=16,
+                             hidden_dims=(32,), learning_rate=1e-2,
+                             obs_normalization=False)  # fmt: skip
+    teacher_cfg = rsl_ppo.Config(rnn_hidden_dim=8, actor_hidden_dims=(16,))
+    alg = rsl_distill.make_distill(_FakeEnv(), cfg, teacher_cfg)
+    batch = [TensorDict({"policy": torch.randn(8, 5)}, batch_size=[8]) for _ in range(steps)]
+    none = torch.zeros(8)
+
+    def bc_loss():
+        alg.student.reset(None), alg.teacher.reset(None)
+        with torch.no_grad():
+            return sum(float(((alg.student(o) - alg.teacher(o)) ** 2).mean()) for o in batch)
+
+    before = bc_loss()
+    for _ in range(5):
+        alg.student.reset(None), alg.teacher.reset(None)
+        alg.last_hidden_states = (None, None)  # every update on the same batch from zero memory
+        with torch.inference_mode():
+            for o in batch:
+                alg.act(o)
+                alg.process_env_step(o, none, none, {})
+        memory = [h.clone() for h in alg.teacher.get_hidden_state()]
+        losses = rsl_distill.update(alg)
+        # the teacher's LSTM memory goes on (rsl_rl's update alone would reset it)
+        assert all(torch.equal(a, b) for a, b in zip(alg.teacher.get_hidden_state(), memory))
+    after = bc_loss()
+    assert losses["behavior"] > 0 and after < 0.5 * before, (before, after)
