@@ -4,7 +4,7 @@ import pytest
 
 from dexrl.models import hands
 
-SPEC_TABLE = {  # docs/tasks/reorient.md §1
+DOA_TABLE = {  # docs/tasks/reorient.md §1
     "shadow-like": (
         22,
         18,
@@ -15,9 +15,9 @@ SPEC_TABLE = {  # docs/tasks/reorient.md §1
 }
 
 
-@pytest.mark.parametrize("name", list(SPEC_TABLE))
+@pytest.mark.parametrize("name", list(DOA_TABLE))
 def test_preset_matches_spec_table(name):
-    dof, doa, per = SPEC_TABLE[name]
+    dof, doa, per = DOA_TABLE[name]
     h = hands.get(name)
     assert (h.dof, h.doa) == (dof, doa)
     assert h.doa_per_finger == per
@@ -109,7 +109,7 @@ def test_missing_yaml_file():
         hands.load_table("/nonexistent/hand.yaml")
 
 
-@pytest.mark.parametrize("name", list(SPEC_TABLE))
+@pytest.mark.parametrize("name", list(DOA_TABLE))
 def test_coupled_joint_follows_driver(name):
     h = hands.get(name)
     m = h.mjspec().compile()
