@@ -53,7 +53,11 @@ def test_smoke_shapes_finite_deterministic(hand):
 
 def test_presets_and_config_checks():
     paper, cpu = PRESETS["paper"], PRESETS["cpu"]
-    assert (paper.scene.control_hz, paper.scene.substeps, paper.action_mode) == (30.0, 8, "absolute")
+    assert (paper.scene.control_hz, paper.scene.substeps, paper.action_mode) == (
+        30.0,
+        8,
+        "absolute",
+    )
     assert (cpu.scene.control_hz, cpu.scene.substeps, cpu.action_mode) == (20.0, 5, "relative")
     assert cpu.relative_step == pytest.approx(1 / 24)
     assert paper.reset_posture == cpu.reset_posture == "grasp"

@@ -51,8 +51,11 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return (c[idx] - c[lo]) / (idx - lo)
 
 
-def training_curves(run_dirs: list[str], out_dir: Path, window: int | None = None) -> list[Path]:
+def training_curves(
+    run_dirs: list[str], out_dir: Path, window: int | None = None, curves=None
+) -> list[Path]:
     """One PNG per metric vs env steps; runs overlaid, same-config runs as mean ± std band.
+    ``curves``: (metrics.csv column, axis label) pairs, by default reorientation's CURVES.
 
     Curves are smoothed by a moving average over ``window`` logged iterations (default: 1/40
     of the run, so per-iteration jitter, e.g. envs timing out together, does not hide trends).
@@ -62,7 +65,7 @@ def training_curves(run_dirs: list[str], out_dir: Path, window: int | None = Non
     for rd in run_dirs:
         groups.setdefault(_group_key(rd), []).append(rd)
     written = []
-    for key, title in CURVES:
+    for key, title in curves or CURVES:
         fig, ax = plt.subplots(figsize=(6.4, 4.0))
         for runs in groups.values():
             series = []

@@ -18,7 +18,6 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 import torch
@@ -29,7 +28,7 @@ from dexrl.runtime import CheckpointError, atomic_write_text
 
 SEEDS = (42, 663, 9049)
 EPISODES = 20
-COLUMNS = ("seed", "episodes", "rotation", "rotation_std", "angvel_z", "episode_steps",
+COLUMNS = ("seed", "episodes", "rotation", "rotation_std", "angvel_z", "rate", "episode_steps",
            "drops", "drops_per_100", "time_limits")  # fmt: skip
 CURVES = (
     ("reward", "mean reward per step"),
@@ -44,14 +43,16 @@ CURVES = (
 def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
     """Roll ``actor`` in ``env`` (an rsl_rl VecEnv) until each env ended its quota of episodes
     (its first ones, so that short episodes are not over-sampled) → per-episode arrays:
-    ``rotation`` (rad, signed), ``angvel_z`` (mean over the episode's steps, rad/s),
-    ``episode_steps`` and ``end_reason`` (:class:`dexrl.tasks.base.EndReason`)."""
+    ``rotation`` (rad, signed), ``angvel_z_sum`` (Σ of the ω_z sampled at each control step,
+    rad/s), ``episode_steps``, ``duration`` (s) and ``end_reason``
+    (:class:`dexrl.tasks.base.EndReason`)."""
     n = env.num_envs
     quota = torch.full((n,), episodes // n, dtype=torch.long)
     quota[: episodes % n] += 1
     count = torch.zeros(n, dtype=torch.long)
     wz_sum = torch.zeros(n, dtype=torch.float64)
-    out: dict[str, list] = {"rotation": [], "angvel_z": [], "episode_steps": [], "end_reason": []}
+    out: dict[str, list] = {k: [] for k in ("rotation", "angvel_z_sum", "episode_steps",
+                                             "duration", "end_reason")}  # fmt: skip
     actor.reset(None)
     obs = env.get_observations()
     while (count < quota).any():
@@ -61,10 +62,11 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
         wz_sum += ex["metrics"]["angvel_z"].double()
         ended = (done & active).nonzero().flatten()
         if ended.numel():
-            steps = ex["final_episode_length"][ended]
+            steps = ex["final_episode_length"][ended].double()
             out["rotation"].append(ex["final_metrics"]["rotation"][ended].double())
-            out["angvel_z"].append(wz_sum[ended] / steps.clamp(min=1))
-            out["episode_steps"].append(steps.double())
+            out["angvel_z_sum"].append(wz_sum[ended].clone())
+            out["episode_steps"].append(steps)
+            out["duration"].append(steps * env.control_dt)
             out["end_reason"].append(ex["end_reason"][ended].long())
             count[ended] += 1
         wz_sum[done] = 0
@@ -74,14 +76,18 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
 
 
 def summarise(ep: dict[str, np.ndarray]) -> dict:
-    """Per-episode arrays → the protocol's figures."""
+    """Per-episode arrays → the protocol's figures: per-episode means (rotation, steps), and
+    the two rates weighted by time (every control step counts once, so that short dropped
+    episodes do not dominate): ``angvel_z`` = Σ ω_z / Σ steps and ``rate`` = Σ rotation /
+    Σ duration."""
     r = ep["end_reason"]
     e = max(1, len(r))
     return {
         "episodes": int(len(r)),
         "rotation": float(np.mean(ep["rotation"])),
         "rotation_std": float(np.std(ep["rotation"])),
-        "angvel_z": float(np.mean(ep["angvel_z"])),
+        "angvel_z": float(ep["angvel_z_sum"].sum() / max(1.0, ep["episode_steps"].sum())),
+        "rate": float(ep["rotation"].sum() / max(1e-9, ep["duration"].sum())),
         "episode_steps": float(np.mean(ep["episode_steps"])),
         "drops": int((r == 1).sum()),
         "drops_per_100": 100.0 * int((r == 1).sum()) / e,
@@ -113,11 +119,13 @@ def evaluate(make_env: Callable[[int], object], make_actor: Callable[[object, in
 def markdown_table(result: dict, title: str = "") -> str:
     lines = [f"### {title}", ""] if title else []
     lines += ["| seed | episodes | rotation / episode (rad, ± std) | mean ω_z (rad/s) | "
-              "steps / episode | drops / 100 |", "|---|---|---|---|---|---|"]  # fmt: skip
+              "rotation / s (rad/s) | steps / episode | drops / 100 |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in [*result["seeds"], result["all"]]:
         lines.append(
             f"| {r['seed']} | {r['episodes']} | {r['rotation']:.2f} ± {r['rotation_std']:.2f} | "
-            f"{r['angvel_z']:.3f} | {r['episode_steps']:.1f} | {r['drops_per_100']:.1f} |"
+            f"{r['angvel_z']:.3f} | {r['rate']:.3f} | {r['episode_steps']:.1f} | "
+            f"{r['drops_per_100']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -209,10 +217,7 @@ def plot_main(run_dirs: list[str], argv: list[str]) -> int:
     p.add_argument("--out", default=None, help="folder for PNGs (default: FIRST_RUN/plots)")
     args = p.parse_args(argv)
     out = Path(args.out) if args.out else Path(run_dirs[0]) / "plots"
-    # plots.training_curves draws the figures named in plots.CURVES (reorientation's); give it
-    # this task's for the call
-    with mock.patch.object(plots, "CURVES", CURVES):
-        written = plots.training_curves(run_dirs, out)
+    written = plots.training_curves(run_dirs, out, curves=CURVES)
     for w in written:
         print(f"dexrl: wrote {w}")
     return 0
@@ -239,7 +244,9 @@ def play_main(target: str, argv: list[str]) -> int:
 
     try:
         run, out_dir = open_target(target)
-        env = rsl_ppo.make_env(run, 1, args.seed, threads=1, task_cfg=eval_task_config(run.cfg.task))
+        env = rsl_ppo.make_env(
+            run, 1, args.seed, threads=1, task_cfg=eval_task_config(run.cfg.task)
+        )
         actor = _make_actor(run, args.policy, env, args.seed)
     except CheckpointError as e:
         print(f"dexrl play: {e}", file=sys.stderr)
@@ -257,5 +264,7 @@ def play_main(target: str, argv: list[str]) -> int:
     stem = out_dir / "videos" / f"play_{args.policy}_{args.seed}"
     path = write_video(frames, env.control_dt, args.out, stem)
     env.close()
-    print(f"dexrl: wrote {path} ({len(frames)} frames; rotation of the last episode {total:.2f} rad)")
+    print(
+        f"dexrl: wrote {path} ({len(frames)} frames; rotation of the last episode {total:.2f} rad)"
+    )
     return 0

@@ -50,10 +50,10 @@ class RotateZConfig:
     """ω_max (rad/s): the rotation reward saturates here (Hora clips at 0.5 rad/s; 1 rad/s is
     a brisk but reachable rate for a 4 cm cube at 20–30 Hz control)."""
     omega_source: str = "state"
-    """Where ``rotate`` takes ω_z from. "state": the cube's angular velocity read from the
-    simulator at the end of the control step (rotated into the world frame). "finite_difference"
-    (Hora's): the yaw turned over the control step divided by its duration, Δψ/Δt, which no
-    jitter within a step can alias (docs/tasks/rotate-z.md)."""
+    """Where ``rotate`` takes ω_z from. "state" (as Hora's code does): the cube's angular
+    velocity read from the simulator at the end of the control step, in the world frame.
+    "finite_difference" (an option of ours): the yaw turned over the control step divided by its
+    duration, Δψ/Δt, which no jitter within a step can alias (docs/tasks/rotate-z.md)."""
     drift_margin: float = 0.02
     """Distance (m) from the start position that costs nothing (half a cube side)."""
     drop_height: float = 0.1
@@ -153,7 +153,9 @@ def yaw_tilt_quat(yaw: torch.Tensor, tilt: torch.Tensor, tilt_dir: torch.Tensor)
     z = torch.zeros_like(yaw)
     q_yaw = torch.stack((torch.cos(yaw / 2), z, z, torch.sin(yaw / 2)), -1)
     s = torch.sin(tilt / 2)
-    q_tilt = torch.stack((torch.cos(tilt / 2), s * torch.cos(tilt_dir), s * torch.sin(tilt_dir), z), -1)
+    q_tilt = torch.stack(
+        (torch.cos(tilt / 2), s * torch.cos(tilt_dir), s * torch.sin(tilt_dir), z), -1
+    )
     return quat_mul(q_tilt, q_yaw)
 
 
@@ -234,7 +236,9 @@ class RotateZTask(ReorientTask):
         in the body frame: ω_world = R(q)·ω_body)."""
         return quat_rotate(st.obj_quat, st.obj_angvel)
 
-    def reward_terms(self, st: ReorientState, dyaw: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def reward_terms(
+        self, st: ReorientState, dyaw: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """Unweighted, signed reward terms [N] each (docs/tasks/rotate-z.md, reward table);
         ``dyaw`` [N]: the yaw turned this step (default: from ``prev_quat`` to the state)."""
         cfg = self.cfg
