@@ -230,7 +230,7 @@ def play_main(target: str, argv: list[str]) -> int:
     p.add_argument("--seed", type=int, default=42)
     p.add_argument("--out", default=None, help="video file (.mp4 or .gif)")
     p.add_argument("--width", type=int, default=480)
-    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--height", type=int, default=352)  # a multiple of 16 for H.264
     p.add_argument("--camera", default="side")
     p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
     args = p.parse_args(argv)
