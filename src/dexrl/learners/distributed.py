@@ -37,3 +37,14 @@ def check_in_sync(model: torch.nn.Module, lead: bool, world: int) -> None:
         raise RuntimeError(f"ranks diverged: actor weight sums span [{float(lo)}, {float(hi)}]")
     if lead:
         print(f"dexrl: actor weights identical on all {world} processes", flush=True)
+
+
+def teardown() -> None:
+    """Leave the process group (waiting for every rank first). Without it, gloo's threads can
+    outlive the interpreter and abort a rank at exit ("terminate called without an active
+    exception")."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.barrier()
+        dist.destroy_process_group()

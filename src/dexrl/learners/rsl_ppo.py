@@ -366,6 +366,8 @@ def train(run, args) -> int:
             env.close()
     if multi_gpu and not interrupted:
         distributed.check_in_sync(alg.actor, lead, world)
+    if multi_gpu:
+        distributed.teardown()
     if lead:
         print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
               f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip
