@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 from rsl_rl.algorithms import Distillation
 
 from dexrl.learners import rsl_ppo
-from dexrl.runtime import CheckpointError, distributed_info, sigterm_as_interrupt
+from dexrl.runtime import CheckpointError
 
 
 @dataclass(frozen=True)
@@ -182,31 +179,6 @@ def load_teacher(alg: Distillation, teacher) -> int:
 
 
 # ---------------------------------------------------------------------------------- ckpts
-def checkpoint_state(alg: Distillation, env, iteration: int, env_steps: int, teacher_it: int):
-    """Student, teacher and optimiser state, counters, RNGs, task state."""
-    task_state = env.task.state_dict() if hasattr(env.task, "state_dict") else {}
-    return {
-        "iteration": int(iteration),
-        "env_steps": int(env_steps),
-        "teacher_iteration": int(teacher_it),
-        **alg.save(),
-        "rng": {"torch": torch.get_rng_state(), "env": env.generator.get_state().cpu()},
-        "task_state": task_state,
-    }
-
-
-def restore(alg: Distillation, env, checkpoint: dict, rng: bool = True) -> None:
-    try:
-        alg.load(checkpoint, {"student": True, "teacher": True, "optimizer": True}, strict=True)
-    except (RuntimeError, KeyError, ValueError) as e:
-        raise CheckpointError(f"checkpoint does not match this model ({e})") from e
-    if rng:
-        torch.set_rng_state(checkpoint["rng"]["torch"])
-        env.generator.set_state(checkpoint["rng"]["env"].to(env.generator.device))
-    if hasattr(env.task, "load_state_dict"):
-        env.task.load_state_dict(checkpoint.get("task_state", {}))
-
-
 def load_actor(run, env, checkpoint: str | None = None):
     """The trained student (rsl_rl model) of ``run`` for ``env``, in eval mode (the teacher's
     folder is not needed)."""
@@ -227,13 +199,6 @@ def load_actor(run, env, checkpoint: str | None = None):
 
 
 # ---------------------------------------------------------------------------------- train
-def _progress(row: dict, end_it: int | float, left_s: float) -> str:
-    left = "?" if not math.isfinite(left_s) else f"{int(left_s) // 60}m{int(left_s) % 60:02d}s"
-    return (f"it {row['iteration']:>5}/{end_it} | steps {row['env_steps']:>11,} | "
-            f"{row['steps_per_s']:>6,.0f} sps | BC loss {row['loss_behavior']:.4f} | "
-            f"rew/step {row['reward']:7.3f} | ETA {left}")  # fmt: skip
-
-
 def update(alg: Distillation) -> dict[str, float]:
     """``alg.update()`` (behaviour cloning on the rollout), the teacher's memory kept.
 
@@ -247,113 +212,25 @@ def update(alg: Distillation) -> dict[str, float]:
 
 
 def train(run, args) -> int:
-    """The DAgger loop for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
-    from torch.utils.tensorboard import SummaryWriter
-
-    from dexrl.learners import distributed
-    from dexrl.learners.logger import StepLogger
+    """The DAgger loop for ``run`` (the shared rsl_rl loop, :mod:`dexrl.learners.rsl_loop`):
+    the student acts, the teacher labels, behaviour cloning on each rollout."""
+    from dexrl.learners import rsl_loop
 
     cfg: Config = run.cfg.learner
     teacher = check_config(cfg, run.task, run.hand)  # also checked before the folder exists
-    rank, _, world = distributed_info()
-    backend = run.meta.get("backend", "cpu")
-    multi_gpu, device = distributed.setup(run.meta.get("device", "cpu"))
-    threads = args.threads or max(1, (os.cpu_count() or 1) // world)
-    torch.set_num_threads(threads)
-    seed = run.seed + 1000 * rank  # each rank its own worlds
-    torch.manual_seed(seed)
-    env = rsl_ppo.make_env(run, cfg.num_envs, seed, threads=threads, backend=backend, device=device)
-    if hasattr(env.task, "desynchronise"):  # spread per-target clocks over the worlds
-        env.task.desynchronise(env.generator)
-    alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
-    try:
+
+    def build(env, device, multi_gpu):
+        alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
         teacher_it = load_teacher(alg, teacher)
-    except CheckpointError:
-        env.close()
-        raise
-    it = env_steps = 0
-    if run.checkpoint_path().is_file():  # a resumed run: its student and its copy of the teacher
-        ck = run.load_checkpoint()
-        it, env_steps = ck["iteration"], ck["env_steps"]
-        teacher_it = ck.get("teacher_iteration", teacher_it)
-        restore(alg, env, ck, rng=rank == 0)
-        if rank > 0:
-            torch.manual_seed(seed + it)
-            env.seed(seed + it)
-        env.reset()
-    if multi_gpu:
-        alg.broadcast_parameters()
-    lead = rank == 0
-    metrics = run.metrics() if lead else None
-    if metrics is not None:
-        metrics.truncate_after("iteration", it)
-    writer = SummaryWriter(str(run.dir / "tb"), purge_step=it + 1 if it else None) if lead else None
-    n = args.iterations
-    end_it = cfg.max_iterations if n is None else min(cfg.max_iterations, it + n)
-    end_steps = args.timesteps or math.inf
-    budget = args.minutes * 60 if args.minutes is not None else math.inf
-    if lead:
-        print(f"dexrl: distilling {teacher.dir} (iteration {teacher_it}) into a student on "
-              f"{run.task}/'{run.hand}' ({cfg.num_envs} envs × {world} process(es), "
-              f"{backend}/{device}) → {run.dir}"
-              + (f" (resumed at iteration {it})" if it else ""), flush=True)  # fmt: skip
-    logger = StepLogger(env.num_envs, env.device)
-    t0, last = time.time(), 0.0
-    t_prev = float(metrics.rows[-1].get("time_s") or 0.0) if metrics and metrics.rows else 0.0
-    interrupted = False
-    obs = env.get_observations()
-    alg.train_mode()
-    with sigterm_as_interrupt():
-        try:
-            while it < end_it and env_steps < end_steps and time.time() - t0 + last <= budget:
-                ts = time.time()
-                with torch.inference_mode():
-                    for _ in range(cfg.num_steps_per_env):
-                        actions = alg.act(obs)  # the student acts, the teacher labels
-                        obs, reward, done, extras = env.step(actions)
-                        alg.process_env_step(obs, reward, done, extras)
-                        logger.process_env_step(reward, done, extras)
-                losses = update(alg)
-                it += 1
-                env_steps += cfg.num_steps_per_env * env.num_envs * world
-                last = time.time() - ts
-                row = {"iteration": it, "env_steps": env_steps,
-                       "steps_per_s": cfg.num_steps_per_env * env.num_envs * world / last,
-                       **logger.summary()}  # fmt: skip
-                row.update({f"loss_{k}": float(v) for k, v in losses.items()})
-                row["learning_rate"] = float(alg.learning_rate)
-                row["time_s"] = t_prev + time.time() - t0
-                if hasattr(env.task, "curriculum"):
-                    row.update(env.task.curriculum(row))
-                if not lead:
-                    continue
-                metrics.log(row)
-                for k, v in row.items():
-                    if k != "iteration" and isinstance(v, float) and math.isfinite(v):
-                        writer.add_scalar(k, v, it)
-                state = checkpoint_state(alg, env, it, env_steps, teacher_it)
-                run.save_checkpoint(state)
-                if it % cfg.save_interval == 0:
-                    run.save_checkpoint(state, f"model_{it}")
-                if not args.quiet:
-                    left = min((end_it - it) * last, budget - (time.time() - t0))
-                    print(_progress(row, end_it, left), flush=True)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            if lead and it > 0:
-                run.save_checkpoint(checkpoint_state(alg, env, it, env_steps, teacher_it))
-            if writer is not None:
-                writer.close()
-            env.close()
-    if multi_gpu and not interrupted:
-        distributed.check_in_sync(alg.student, lead, world)
-    if multi_gpu:
-        distributed.teardown()
-    if lead:
-        print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
-              f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip
-    return 130 if interrupted else 0
+        return rsl_loop.Algorithm(
+            alg, {"student": True, "teacher": True, "optimizer": True}, synced=alg.student,
+            banner=f"distilling {teacher.dir} (iteration {teacher_it}) into a student on "
+                   f"{run.task}/'{run.hand}'",
+            update=lambda: update(alg), extra_state={"teacher_iteration": int(teacher_it)},
+            loss_label="behavior",
+        )  # fmt: skip
+
+    return rsl_loop.train(run, args, cfg, rsl_ppo.make_env, build)
 
 
 # ---------------------------------------------------------------------------------- export

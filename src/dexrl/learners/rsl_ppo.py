@@ -13,12 +13,8 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
-import os
-import time
 from dataclasses import dataclass
 
-import torch
 from rsl_rl.algorithms import PPO
 
 
@@ -205,173 +201,48 @@ def make_env(run, num_envs: int, seed: int, *, threads: int = 0, backend="cpu", 
     return RslVecEnv(env)
 
 
-# ---------------------------------------------------------------------------------- ckpts
-def checkpoint_state(alg: PPO, env, iteration: int, env_steps: int) -> dict:
-    """Model, optimiser and normaliser state (in the state dicts), counters, RNGs, task state."""
-    task_state = env.task.state_dict() if hasattr(env.task, "state_dict") else {}
-    return {
-        "iteration": int(iteration),
-        "env_steps": int(env_steps),
-        "learning_rate": float(alg.learning_rate),
-        **alg.save(),
-        "rng": {"torch": torch.get_rng_state(), "env": env.generator.get_state().cpu()},
-        "task_state": task_state,
-    }
+# ---------------------------------------------------------------------------------- train
+LOAD_ALL = {"actor": True, "critic": True, "optimizer": True}
 
 
-def restore(alg: PPO, env, checkpoint: dict, rng: bool = True, task_state: bool = True) -> None:
-    from dexrl.runtime import CheckpointError
+def algorithm(env, cfg: Config, device="cpu", multi_gpu=None):
+    """PPO for ``env`` as the shared loop drives it (:mod:`dexrl.learners.rsl_loop`)."""
+    from dexrl.learners.rsl_loop import Algorithm
 
-    try:
-        alg.load(checkpoint, {"actor": True, "critic": True, "optimizer": True}, strict=True)
-    except (RuntimeError, KeyError, ValueError) as e:
-        raise CheckpointError(f"checkpoint does not match this model ({e})") from e
-    alg.learning_rate = checkpoint["learning_rate"]
-    for g in alg.optimizer.param_groups:
-        g["lr"] = alg.learning_rate
-    if rng:
-        torch.set_rng_state(checkpoint["rng"]["torch"])
-        env.generator.set_state(checkpoint["rng"]["env"].to(env.generator.device))
-    if task_state and hasattr(env.task, "load_state_dict"):
-        env.task.load_state_dict(checkpoint.get("task_state", {}))
+    alg = make_ppo(env, cfg, device, multi_gpu)
+    return Algorithm(
+        alg, LOAD_ALL, synced=alg.actor, banner="training PPO", reward_scale=cfg.reward_scale,
+        figures=lambda: {"action_std": float(alg.get_policy().output_std.detach().mean())},
+    )  # fmt: skip
 
 
 def load_actor(run, env, checkpoint: str | None = None):
     """The trained actor (rsl_rl model) of ``run`` for ``env``, in eval mode."""
     from dataclasses import replace
 
+    from dexrl.learners import rsl_loop
+
     ck = run.load_checkpoint(checkpoint)
-    cfg = replace(run.cfg.learner, num_envs=env.num_envs, num_mini_batches=1)
-    alg = make_ppo(env, cfg, env.device)
-    restore(alg, env, ck, rng=False, task_state=False)
-    alg.eval_mode()
-    actor = alg.get_policy()
+    algo = algorithm(env, replace(run.cfg.learner, num_envs=env.num_envs, num_mini_batches=1))
+    rsl_loop.restore(algo, env, ck, rng=False, task_state=False)
+    algo.alg.eval_mode()
+    actor = algo.alg.get_policy()
     actor.checkpoint_info = {"iteration": ck["iteration"], "env_steps": ck["env_steps"]}
     return actor
 
 
-# ---------------------------------------------------------------------------------- train
-def _progress(row: dict, end_it: int | float, left_s: float) -> str:
-    def get(k):
-        return row.get(k, float("nan"))
-
-    left = "?" if not math.isfinite(left_s) else f"{int(left_s) // 60}m{int(left_s) % 60:02d}s"
-    return (
-        f"it {row['iteration']:>5}/{end_it} | steps {row['env_steps']:>11,} | "
-        f"{row['steps_per_s']:>6,.0f} sps | rew/step {row['reward']:7.3f} | "
-        f"ep rew {get('episode_reward'):8.1f} | ep len {get('episode_steps'):6.1f} | "
-        f"std {row['action_std']:.2f} | ETA {left}"
-    )
-
-
 def train(run, args) -> int:
-    """The PPO loop for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
-    from torch.utils.tensorboard import SummaryWriter
-
-    from dexrl.learners import distributed
-    from dexrl.learners.logger import StepLogger
-    from dexrl.runtime import distributed_info, sigterm_as_interrupt
+    """PPO on ``run`` (a :class:`dexrl.runs.lifecycle.Run`): the shared rsl_rl loop."""
+    from dexrl.learners import rsl_loop
 
     cfg: Config = run.cfg.learner
-    rank, _, world = distributed_info()
-    backend = run.meta.get("backend", "cpu")
-    multi_gpu, device = distributed.setup(run.meta.get("device", "cpu"))
-    threads = args.threads or max(1, (os.cpu_count() or 1) // world)
-    torch.set_num_threads(threads)
-    seed = run.seed + 1000 * rank  # each rank its own worlds
-    torch.manual_seed(seed)
-    env = make_env(run, cfg.num_envs, seed, threads=threads, backend=backend, device=device)
-    if hasattr(env.task, "desynchronise"):  # spread per-target clocks over the worlds
-        env.task.desynchronise(env.generator)
-    alg = make_ppo(env, cfg, device, multi_gpu)
-    it = env_steps = 0
-    if run.checkpoint_path().is_file():  # a resumed run
-        ck = run.load_checkpoint()
-        it, env_steps = ck["iteration"], ck["env_steps"]
-        # rank 0 saved its RNG states; the other ranks draw their own worlds again
-        restore(alg, env, ck, rng=rank == 0)
-        if rank > 0:
-            torch.manual_seed(seed + it)
-            env.seed(seed + it)
-        env.reset()  # new episodes; the env's generator state was restored just above
-    if multi_gpu:
-        alg.broadcast_parameters()
-    lead = rank == 0
-    metrics = run.metrics() if lead else None
-    if metrics is not None:
-        metrics.truncate_after("iteration", it)
-    writer = SummaryWriter(str(run.dir / "tb"), purge_step=it + 1 if it else None) if lead else None
-    end_it = (
-        cfg.max_iterations
-        if args.iterations is None
-        else min(cfg.max_iterations, it + args.iterations)
-    )
-    end_steps = args.timesteps or math.inf
-    budget = args.minutes * 60 if args.minutes is not None else math.inf
-    if lead:
-        print(f"dexrl: training {run.task} on '{run.hand}' ({cfg.num_envs} envs × {world} "
-              f"process(es), {env.num_actions} actions, {backend}/{device}) → {run.dir}"
-              + (f" (resumed at iteration {it})" if it else ""), flush=True)  # fmt: skip
-    logger = StepLogger(env.num_envs, env.device)
-    t0, last = time.time(), 0.0
-    t_prev = float(metrics.rows[-1].get("time_s") or 0.0) if metrics and metrics.rows else 0.0
-    interrupted = False
-    obs = env.get_observations()
-    alg.train_mode()
-    with sigterm_as_interrupt():
-        try:
-            while it < end_it and env_steps < end_steps and time.time() - t0 + last <= budget:
-                ts = time.time()
-                with torch.inference_mode():
-                    for _ in range(cfg.num_steps_per_env):
-                        actions = alg.act(obs)
-                        obs, reward, done, extras = env.step(actions)
-                        # PPO sees scaled rewards (Config.reward_scale); logs stay unscaled
-                        alg.process_env_step(obs, reward * cfg.reward_scale, done, extras)
-                        logger.process_env_step(reward, done, extras)
-                    alg.compute_returns(obs)
-                losses = alg.update()
-                it += 1
-                env_steps += cfg.num_steps_per_env * env.num_envs * world
-                last = time.time() - ts
-                row = {"iteration": it, "env_steps": env_steps,
-                       "steps_per_s": cfg.num_steps_per_env * env.num_envs * world / last,
-                       **logger.summary()}  # fmt: skip
-                row.update({f"loss_{k}": float(v) for k, v in losses.items()})
-                row["learning_rate"] = alg.learning_rate
-                row["action_std"] = float(alg.get_policy().output_std.detach().mean())
-                row["time_s"] = t_prev + time.time() - t0
-                if hasattr(env.task, "curriculum"):
-                    row.update(env.task.curriculum(row))
-                if not lead:
-                    continue
-                metrics.log(row)
-                for k, v in row.items():
-                    if k != "iteration" and isinstance(v, float) and math.isfinite(v):
-                        writer.add_scalar(k, v, it)
-                state = checkpoint_state(alg, env, it, env_steps)
-                run.save_checkpoint(state)
-                if it % cfg.save_interval == 0:
-                    run.save_checkpoint(state, f"model_{it}")
-                if not args.quiet:
-                    left = min((end_it - it) * last, budget - (time.time() - t0))
-                    print(_progress(row, end_it, left), flush=True)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            if lead and it > 0:
-                run.save_checkpoint(checkpoint_state(alg, env, it, env_steps))
-            if writer is not None:
-                writer.close()
-            env.close()
-    if multi_gpu and not interrupted:
-        distributed.check_in_sync(alg.actor, lead, world)
-    if multi_gpu:
-        distributed.teardown()
-    if lead:
-        print(f"dexrl: {'interrupted; ' if interrupted else ''}saved iteration {it} "
-              f"({env_steps:,} env steps) to {run.checkpoint_path()}", flush=True)  # fmt: skip
-    return 130 if interrupted else 0
+
+    def build(env, device, multi_gpu):
+        algo = algorithm(env, cfg, device, multi_gpu)
+        algo.banner = f"training {run.task} on '{run.hand}' with PPO"
+        return algo
+
+    return rsl_loop.train(run, args, cfg, make_env, build)
 
 
 def export_main(run, out_dir, argv: list[str]) -> int:
