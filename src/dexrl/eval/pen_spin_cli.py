@@ -201,7 +201,7 @@ def play_main(target: str, argv: list[str]) -> int:
     ep = ev.run_episode(env, act, a.seed, a.max_steps)
     print(json.dumps({k: ep[k] for k in ev.METRICS}))
     if a.video is not None:
-        from dexrl.eval.reorient_cli import write_video
+        from dexrl.eval.play import write_video
 
         stem = out_dir / "videos" / f"play_{a.seed}"
         path = write_video(frames, env.control_dt, a.video or None, stem)

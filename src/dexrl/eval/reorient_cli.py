@@ -144,78 +144,9 @@ def plot_main(run_dirs: list[str], argv: list[str]) -> int:
 
 
 def play_main(target: str, argv: list[str]) -> int:
-    """Roll a policy in one world: a video (MP4 with imageio-ffmpeg, else GIF) or the viewer."""
-    import time
+    """``dexrl play``: a video (or the viewer) of one world, ending with the consecutive
+    successes of its last episode."""
+    from dexrl.eval import play
 
-    p = argparse.ArgumentParser(prog="dexrl play RUN", description="roll out; video or viewer")
-    p.add_argument("--steps", type=int, default=300, help="control steps")
-    p.add_argument("--seed", type=int, default=42)
-    p.add_argument("--out", default=None, help="video file (.mp4 or .gif)")
-    p.add_argument("--viewer", action="store_true", help="open mujoco.viewer (needs a display)")
-    p.add_argument("--width", type=int, default=480)
-    p.add_argument("--height", type=int, default=352)  # a multiple of 16 for H.264
-    p.add_argument("--camera", default="side")
-    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
-    args = p.parse_args(argv)
-    if not args.viewer and not os.environ.get("DISPLAY"):
-        os.environ.setdefault("MUJOCO_GL", "egl")
-    from dexrl.eval import reorient as ev
-    from dexrl.learners import rsl_ppo
-
-    try:
-        run, out_dir = open_target(target)
-        task_cfg = replace(run.cfg.task, curriculum_step=0.0, target_max_angle=math.pi)
-        env = rsl_ppo.make_env(run, 1, args.seed, threads=1, task_cfg=task_cfg)
-        if args.policy == "trained":
-            actor = ev.PolicyActor(run.learner_module().load_actor(run, env))
-        elif args.policy == "random":
-            actor = ev.RandomActor(env.num_actions, args.seed)
-        else:
-            actor = ev.ZeroActor(env.num_actions)
-    except CheckpointError as e:
-        print(f"dexrl play: {e}", file=sys.stderr)
-        return 2
-    actor.reset(None)
-    obs = env.get_observations()
-    if args.viewer:
-        import mujoco.viewer
-
-        with mujoco.viewer.launch_passive(env.model, env.sim.get_data(0)) as v:
-            while v.is_running():
-                t = time.time()
-                with torch.inference_mode():
-                    obs, _, done, _ = env.step(actor(obs))
-                    actor.reset(done)
-                v.sync()
-                time.sleep(max(0.0, env.control_dt - (time.time() - t)))
-        return 0
-    frames, succ = [], 0
-    for _ in range(args.steps):
-        frames.append(env.render(0, width=args.width, height=args.height, camera=args.camera))
-        with torch.inference_mode():
-            obs, _, done, extras = env.step(actor(obs))
-            actor.reset(done)
-        succ = int(extras["metrics"]["consecutive_successes"][0])
-    out = write_video(frames, env.control_dt, args.out, out_dir / "videos" / f"play_{args.seed}")
-    env.close()
-    print(f"dexrl: wrote {out} ({len(frames)} frames; consecutive successes at end {succ})")
-    return 0
-
-
-def write_video(frames, control_dt: float, out: str | None, default_stem: Path) -> Path:
-    """Frames → MP4 when imageio-ffmpeg is installed, else GIF; returns the path written."""
-    import importlib.util
-
-    import imageio.v2 as imageio
-
-    ext = ".mp4" if importlib.util.find_spec("imageio_ffmpeg") else ".gif"
-    path = Path(out) if out else default_stem.with_suffix(ext)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fps = round(1.0 / control_dt)
-    try:
-        imageio.mimsave(path, frames, fps=fps)
-    except Exception as e:  # noqa: BLE001 - no ffmpeg backend: fall back to a GIF
-        path = path.with_suffix(".gif")
-        print(f"dexrl play: mp4 unavailable ({type(e).__name__}); writing {path}")
-        imageio.mimsave(path, frames, duration=1000 / fps)
-    return path
+    return play.play_main(target, argv, metric="consecutive_successes", label="consecutive "
+                          "successes of the last episode", default_steps=300)  # fmt: skip

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dexrl.eval.reorient import PolicyActor, RandomActor, ZeroActor
+from dexrl.eval import play
 from dexrl.pretrained import eval_task_config, open_target
 from dexrl.runtime import CheckpointError, atomic_write_text
 
@@ -146,12 +146,6 @@ def write_result(out_dir: Path, name: str, result: dict, title: str = "") -> dic
 
 
 # ---------------------------------------------------------------------------------- verbs
-def _make_actor(run, policy: str, env, seed: int, checkpoint: str | None = None):
-    if policy == "random":
-        return RandomActor(env.num_actions, seed)
-    if policy == "zero":
-        return ZeroActor(env.num_actions)
-    return PolicyActor(run.learner_module().load_actor(run, env, checkpoint))
 
 
 def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: int = EPISODES,
@@ -170,7 +164,7 @@ def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: in
           f"{list(seeds)})")  # fmt: skip
     result = evaluate(
         lambda s: rsl_ppo.make_env(run, n, s, threads=threads, task_cfg=task_cfg),
-        lambda env, s: _make_actor(run, policy, env, s, checkpoint),
+        lambda env, s: play.make_actor(run, policy, env, s, checkpoint),
         seeds=seeds,
         episodes=episodes,
     )
@@ -224,47 +218,8 @@ def plot_main(run_dirs: list[str], argv: list[str]) -> int:
 
 
 def play_main(target: str, argv: list[str]) -> int:
-    """Roll a policy in one world and write a video (MP4 with imageio-ffmpeg, else GIF)."""
-    p = argparse.ArgumentParser(prog="dexrl play RUN", description="roll out; write a video")
-    p.add_argument("--steps", type=int, default=200, help="control steps")
-    p.add_argument("--seed", type=int, default=42)
-    p.add_argument("--out", default=None, help="video file (.mp4 or .gif)")
-    p.add_argument("--width", type=int, default=480)
-    p.add_argument("--height", type=int, default=352)  # a multiple of 16 for H.264
-    p.add_argument("--camera", default="side")
-    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
-    args = p.parse_args(argv)
-    if args.steps < 1:
-        print("dexrl play: --steps must be >= 1", file=sys.stderr)
-        return 2
-    if not os.environ.get("DISPLAY"):
-        os.environ.setdefault("MUJOCO_GL", "egl")
-    from dexrl.eval.reorient_cli import write_video
-    from dexrl.learners import rsl_ppo
+    """``dexrl play``: a video of one world, ending with the rotation of its last episode."""
+    from dexrl.eval import play
 
-    try:
-        run, out_dir = open_target(target)
-        env = rsl_ppo.make_env(
-            run, 1, args.seed, threads=1, task_cfg=eval_task_config(run.cfg.task)
-        )
-        actor = _make_actor(run, args.policy, env, args.seed)
-    except CheckpointError as e:
-        print(f"dexrl play: {e}", file=sys.stderr)
-        return 2
-    actor.reset(None)
-    obs = env.get_observations()
-    frames, total = [], 0.0
-    for _ in range(args.steps):
-        frames.append(env.render(0, width=args.width, height=args.height, camera=args.camera))
-        with torch.inference_mode():
-            obs, _, done, ex = env.step(actor(obs))
-            actor.reset(done)
-        m = ex["final_metrics"] if bool(done[0]) else ex["metrics"]
-        total = float(m["rotation"][0])
-    stem = out_dir / "videos" / f"play_{args.policy}_{args.seed}"
-    path = write_video(frames, env.control_dt, args.out, stem)
-    env.close()
-    print(
-        f"dexrl: wrote {path} ({len(frames)} frames; rotation of the last episode {total:.2f} rad)"
-    )
-    return 0
+    return play.play_main(target, argv, metric="rotation", label="rotation of the last "
+                          "episode (rad)", default_steps=200)  # fmt: skip
