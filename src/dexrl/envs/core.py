@@ -166,7 +166,8 @@ class BatchEnv:
         a = self.check_action(actions)
         self.sim.ctrl[:] = self.task.action_to_ctrl(a).to(self.sim.ctrl.dtype)
         unstable = self.sim.step(self.substeps).to(self.device)
-        result = self.task.evaluate(self.state(), self.generator)
+        state = self.state()  # read once: evaluate, then the observation, come from it
+        result = self.task.evaluate(state, self.generator)
         w = self.task.weights
         terms = {k: w[k] * v for k, v in result.terms.items()}
         reward = torch.stack(list(terms.values())).sum(0)
@@ -193,12 +194,14 @@ class BatchEnv:
         }
         ids = done.nonzero().flatten()
         if ids.numel():
-            extras["final_obs"] = self.observe()
+            extras["final_obs"] = self.task.observe(state)
             extras["final_mask"] = done
             extras["final_metrics"] = {k: v.clone() for k, v in result.metrics.items()}
             extras["final_episode_length"] = self.episode_length.clone()
             self.reset_rows(ids)
-        self._obs = self.observe()
+            self._obs = self.observe()  # the reset rows changed: read the sim again
+        else:
+            self._obs = self.task.observe(state)
         return self._obs, reward, terminated, truncated, extras
 
     # ------------------------------------------------------------------------------ misc
