@@ -1,11 +1,14 @@
 """Train each pen-spinning PPO variant from scratch on this CPU and evaluate all the rows.
 
+    python bench/learn_pen_spin.py --baselines-only --episodes 10   # the scripted, searched,
+                                                                    # random and zero rows only
+
 The paper trains ≥ 200k steps with n_steps 8192 (``--preset paper``). This CPU benchmark
 defaults to ``--preset cpu`` (``dexrl.learners.sb3_ppo.PRESETS`` and
 ``dexrl.tasks.pen_spin.PRESETS``: n_steps 2048, batch 512, log_std_init −1, VecNormalize, the
 task's 1 Hz clock observation) and a fixed budget per variant (``--timesteps``). Rows: the
-scripted phase-timed gait, the scripted wave gait, the random policy, PPO (full), PPO (sparse
-reward), PPO (no touch); each evaluated with the same protocol (3 seeds × ``--episodes``
+scripted phase-timed gait, the searched open-loop gait (a reference), the random policy,
+PPO (full), PPO (sparse reward), PPO (no touch); each evaluated with the same protocol (3 seeds × ``--episodes``
 episodes, deterministic = mean actions). ``--stochastic`` adds the PPO rows again with sampled
 actions, labelled as such. See docs/tasks/pen-spin.md "Evaluation".
 
@@ -31,13 +34,33 @@ def main() -> int:
     p.add_argument("--timesteps", type=int, default=200_000)
     p.add_argument("--preset", choices=sorted(sb3_ppo.PRESETS), default="cpu")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="overrides")
-    p.add_argument("--hand", default="shadow-like")
+    p.add_argument("--hand", default=None, help="default: the task's (shadow_hand if present)")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--root", default="runs/bench_pen_spin")
     p.add_argument("--variants", nargs="+", default=list(sb3_ppo.VARIANTS))
     p.add_argument("--stochastic", action="store_true", help="also rows with sampled actions")
+    p.add_argument(
+        "--baselines-only",
+        action="store_true",
+        help="evaluate the scripted, searched, random and zero rows only (no training)",
+    )
     a = p.parse_args()
+    from dexrl import registry
+
+    a.hand = a.hand or registry.default_hand(TASK)
+    if a.baselines_only:
+        t = time.time()
+        cfg = ev.EvalConfig(episodes=a.episodes)
+        results = {}
+        for name in (*ev.BASELINES, "zero"):
+            results[name] = ev.evaluate(
+                lambda n: registry.make_env(TASK, n, a.hand, preset_name=a.preset, nthread=1),
+                lambda env, seed, name=name: ev.baseline(name, env, seed), cfg)  # fmt: skip
+        print(f"{a.hand}, task preset {a.preset}: {len(cfg.seeds)} seeds × {a.episodes} "
+              f"episodes per row, {time.time() - t:.0f} s")  # fmt: skip
+        print(ev.to_markdown(results))
+        return 0
     stamp = time.strftime("%Y%m%d-%H%M%S")
     done: list[str] = []
     t0 = time.time()

@@ -85,7 +85,10 @@ def test_reward_terms_hand_computed():
     cfg = task.PenSpinConfig()
     dt = 0.02
     d_theta = torch.tensor([0.02, -0.01])  # ω = 1 rad/s (the target speed), then −0.5 rad/s
-    pen_pos = torch.tensor([[0.0, 0.07, 0.0], [0.08, 0.06, -0.05]])  # 7 cm; 10 cm and dropped
+    # world 0: 1.5 cm from its start (0.5 cm past the drift margin), upright within 0.1 rad;
+    # world 1: 4 cm below its start (dropped), tipped by 0.5 rad
+    offset = torch.tensor([[0.0, 0.015, 0.0], [0.0, 0.0, -0.04]])
+    tilt = torch.tensor([0.1, 0.5])
     contacts = torch.zeros((2, 5, 3), dtype=torch.bool)
     contacts[0, task.FINGERS.index("thumb"), task.PEN_SITES.index("start")] = True
     contacts[0, task.FINGERS.index("thumb"), task.PEN_SITES.index("middle")] = True
@@ -93,7 +96,7 @@ def test_reward_terms_hand_computed():
     phase = torch.tensor([1, 0])  # thumb phase, index phase
     paid = torch.zeros((2, 5), dtype=torch.bool)
     rotation = torch.tensor([3.0, 0.5])
-    t = task.reward_terms(d_theta, dt, pen_pos, contacts, phase, paid, rotation, cfg)
+    t = task.reward_terms(d_theta, dt, offset, tilt, contacts, phase, paid, rotation, cfg)
     assert set(t) == set(task.REWARD_TERMS)
     t = {k: v.numpy() for k, v in t.items()}
     np.testing.assert_allclose(t["rotation"], [0.02, -0.01])
@@ -103,17 +106,33 @@ def test_reward_terms_hand_computed():
     np.testing.assert_allclose(t["smooth_spin"], [1.0, np.exp(-(1.5**2))], rtol=1e-6)
     np.testing.assert_allclose(t["reverse"], [0.0, -0.5], rtol=1e-6)
     np.testing.assert_allclose(t["drop"], [0.0, -1.0])
-    np.testing.assert_allclose(t["drift"], [-(0.07 - 0.06), -(0.1 - 0.06)], atol=1e-6)
+    np.testing.assert_allclose(t["drift"], [-(0.015 - 0.01), -(0.04 - 0.01)], atol=1e-6)
+    np.testing.assert_allclose(t["deviation"], [-0.1, -0.5], rtol=1e-6)
     np.testing.assert_allclose(t["success"], [1.0, 0.0])
+    # a success needs the rotation forwards, the pen upright and held
+    for rot, off, tl in ((-3.0, 0.0, 0.1), (3.0, 0.03, 0.1), (3.0, 0.0, 0.5), (2.8, 0.0, 0.0)):
+        ok = task.succeeded(torch.tensor([rot]), torch.tensor([[off, 0.0, 0.0]]),
+                            torch.tensor([tl]), cfg)  # fmt: skip
+        assert not bool(ok[0]), (rot, off, tl)
+    sparse_cfg = task.PenSpinConfig(sparse=True)  # the sparse baseline: success at 3.0 rad
+    two_nine = (torch.tensor([2.95]), torch.zeros(1, 3), torch.zeros(1))
+    assert bool(task.succeeded(*two_nine, cfg)[0]) and not task.succeeded(*two_nine, sparse_cfg)[0]
+    # a drop: fallen by drop_height, or tipped past drop_tilt
+    assert task.dropped(torch.tensor([[0.0, 0.0, -0.031]]), torch.zeros(1), cfg)[0]
+    assert task.dropped(torch.zeros(1, 3), torch.tensor([0.71]), cfg)[0]
+    assert not task.dropped(torch.tensor([[0.0, 0.0, -0.02]]), torch.tensor([0.6]), cfg)[0]
     tt = {k: torch.as_tensor(v) for k, v in t.items()}
     w = cfg.weights
-    expect0 = w["rotation"] * 0.02 + 15 + w["smooth_spin"] - w["drift"] * 0.01 + w["success"]
+    expect0 = (w["rotation"] * 0.02 + 15 + w["smooth_spin"] - w["drift"] * 0.005
+               - w["deviation"] * 0.1 + w["success"])  # fmt: skip
     assert float(task.total_reward(tt, cfg)[0]) == pytest.approx(expect0, rel=1e-5)
     sparse = task.PenSpinConfig(sparse=True)
     np.testing.assert_allclose(task.total_reward(tt, sparse).numpy(), [100.0, 0.0])
     assert task.weights_of(sparse) == {k: (100.0 if k == "success" else 0.0) for k in w}
+    notouch = task.weights_of(task.PenSpinConfig(touch=False))  # no touch in the reward either
+    assert all(notouch[k] == 0 for k in task.PHASE_TERMS) and notouch["rotation"] == 20.0
     # paid once per phase: the same contact again pays nothing
-    t2 = task.reward_terms(d_theta, dt, pen_pos, contacts, phase, paid, rotation, cfg)
+    t2 = task.reward_terms(d_theta, dt, offset, tilt, contacts, phase, paid, rotation, cfg)
     np.testing.assert_allclose(t2["phase_thumb"].numpy(), [0.0, 0.0])
     for p, (finger, sites) in enumerate(task.PHASES):  # each phase's bonus, its column only
         c = torch.zeros((1, 5, 3), dtype=torch.bool)
@@ -128,13 +147,13 @@ def test_rotation_accumulated_per_world(env):
     e = _env(3)
     t = e.task
     st = t.read(e.sim)
-    q0 = t.start_quat.double()
+    q0 = t.prev_quat.double().clone()  # each world's pen as its reset drew it
     steps = torch.tensor([0.5, -0.2, 0.0], dtype=torch.float64)
     total = torch.zeros(3, dtype=torch.float64)
     for _ in range(8):
         total += steps
         twist = torch.stack((torch.cos(total / 2), 0 * total, 0 * total, torch.sin(total / 2)), -1)
-        st.pen_quat = quat_mul(q0.expand(3, 4), twist).float()
+        st.pen_quat = quat_mul(q0, twist).float()
         res = t.evaluate(st, e.generator)
     np.testing.assert_allclose(t.rotation.numpy(), [4.0, -1.6, 0.0], atol=1e-4)
     assert res.metrics["rotation"][0] > math.pi and bool(res.terms["success"][0] == 1)
@@ -177,10 +196,10 @@ def test_contact_sensors_match_contact_list(hand):
     d.qpos[:] = t.start_qpos.numpy()
     mujoco.mj_forward(m, d)
     h = e.cfg.scene.pen_half_length
-    gait = ev.scripted_gait(t.actuators)
+    gait = ev.baseline("scripted gait", e)
     hits, rng = 0, np.random.default_rng(0)
-    for k in range(250):  # the phase-timed gait: index and thumb on the pen
-        a = gait(np.zeros((1, 1)), 4 * k)
+    for k in range(250):  # the scripted gait twirling the pen in the grasp
+        a = gait(np.zeros((1, 1)), k)
         d.ctrl[:] = t.action_to_ctrl(torch.as_tensor(a))[0].numpy()
         mujoco.mj_step(m, d, nstep=t.substeps)
         ref = _contact_list_matrix(m, d, e.hand, h)
@@ -215,18 +234,23 @@ def test_contact_sensors_match_contact_list(hand):
 
 
 def test_touch_reads_nonzero_exactly_when_fingertip_presses(env):
-    """A scripted contact: the flat hand, the pen's end third pressed 1 mm into the index tip."""
+    """A scripted contact: the flat hand, the pen's end third pressed into the index tip (set up
+    in the palm frame: the pen upright is along palm x, like the fingers' row)."""
     s, t, m = env.sim, env.task, env.model
     env.reset()
-    s.qpos[0, t.joint_qadr] = 0.0  # flat hand: fingertip capsules' tops at z = −3.5 mm
+    s.qpos[0, t.joint_qadr] = 0.0  # flat hand: fingertip capsules' tops at palm z = −3.5 mm
     s.forward()
-    tip = s.site_xpos[0, m.site(env.hand.fingertips["index"]).id].numpy().copy()
+    rot, origin = t.palm_rot.double().numpy(), t.palm_pos.double().numpy()
+    tip = rot.T @ (s.site_xpos[0, m.site(env.hand.fingertips["index"]).id].numpy() - origin)
     r = env.cfg.scene.pen_radius
     # the pen reaches from just over the index towards the thumb side: only the index under it
-    centre = np.array([tip[0] + 0.055, tip[1], -0.0035 + r - 0.001])
+    centre = np.array([tip[0] + 0.055, tip[1], -0.0035 + r - 0.002])
     names = task.TOUCH_NAMES
     for lift, expect in ((0.0, True), (0.05, False)):
-        s.qpos[0, t.pen_qadr : t.pen_qadr + 3] = torch.as_tensor(centre + [0, 0, lift])
+        s.qpos[0, t.pen_qadr : t.pen_qadr + 3] = torch.as_tensor(
+            origin + rot @ (centre + [0, 0, lift])
+        )
+        s.qpos[0, t.pen_qadr + 3 : t.pen_qadr + 7] = torch.tensor([1.0, 0, 0, 0])  # upright
         s.qvel[0] = 0
         s.forward()
         st = t.read(s)
@@ -324,17 +348,22 @@ def test_clock_observation():
 
 
 # ------------------------------------------------------------------------------- gaits
-def test_start_state_at_rest_and_gaits(env):
-    """The settled start state: a zero action leaves the pen (nearly) where it is; the wave
-    gait turns the pen forward to a success; the phase-timed gait rolls it backwards."""
-    steps = 400
-    zero = ev.run_episode(env, ev.zero_policy(7), 0, max_steps=steps)
-    assert abs(zero["rotation"]) < 0.1, zero
-    wave = ev.run_episode(env, ev.baseline("scripted wave gait", env), 0, max_steps=steps)
-    assert wave["rotation"] > zero["rotation"] + 0.3, (wave, zero)
-    assert wave["success"] == 1.0 and wave["length"] < steps, wave
-    gait = ev.run_episode(env, ev.baseline("scripted gait", env), 0, max_steps=steps)
-    assert gait["rotation"] < -0.3 and gait["touch_accuracy"] > 0.2, gait
+@pytest.mark.parametrize("hand", HANDS)
+def test_start_grasp_holds_and_gaits(hand):
+    """The settled grasp: the pen upright in the hand; a zero action holds it in place for
+    400 steps; the searched open-loop gait twirls it forwards, still held; uniform random
+    actions lose it (a drop) well before the time limit, without a success."""
+    e = _env(4, hand, init_noise=0.0)
+    t = e.task
+    q = t.start_qpos[t.pen_qadr + 3 : t.pen_qadr + 7][None].float()
+    assert float(task.tilt_of(task.pen_axis(q))[0]) < 0.1  # upright within 6°
+    zero = ev.run_episodes(e, ev.zero_policy(7), 0, max_steps=400)
+    assert all(abs(z["rotation"]) < 0.3 and z["length"] == 400 for z in zero), zero
+    gait = ev.run_episodes(e, ev.baseline("searched gait", e), 0, max_steps=400)
+    assert all(g["rotation"] > 0.7 and g["length"] == 400 for g in gait), gait
+    rnd = ev.run_episodes(e, ev.baseline("random", e, seed=0), 0, max_steps=400)
+    assert all(r["length"] < 300 and r["success"] == 0 for r in rnd), rnd
+    e.close()
 
 
 # ------------------------------------------------------------------------------- CLI
@@ -395,7 +424,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     ev_args = ["--episodes", "2", "--seeds", "0", "1", "2", "--max-steps", "20"]
     assert cli.main(["eval", str(run), "--rows", str(run_b), *ev_args]) == 0
     md = (run / "eval" / "eval.md").read_text()
-    for row in ("scripted gait", "scripted wave gait", "random", "PPO (full)", "PPO (no touch)"):
+    for row in ("scripted gait", "random", "PPO (full)", "PPO (no touch)"):
         assert row in md
     assert "±" in md and (run / "eval" / "eval.csv").is_file()
     assert cli.main(["plot", str(run), str(run_b), "--max-steps", "30"]) == 0

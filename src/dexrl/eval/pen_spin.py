@@ -5,7 +5,8 @@ the same way: ``episodes`` episodes for each of 3 evaluation seeds (run side by 
 each, on a :class:`dexrl.envs.core.BatchEnv`), metrics averaged per seed, then reported as
 mean ± std over the seeds. Metrics: final rotation angle about the pen axis (rad), episode
 reward, touch accuracy (share of finger–pen contacts made in the phase that expects them),
-episode length, success rate (rotation > 2.9 rad).
+episode length, success rate (the task's success: rotation ≥ 2.9 rad forwards with the pen
+upright and held, which ends the episode).
 
 A policy is ``policy(obs [N, O], step) -> actions [N, A]`` on the observation group
 ``policy`` (numpy, float32), ``step`` the control step of the (synchronous) episodes.
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,12 +53,37 @@ class EvalConfig:
 # Baselines
 # ---------------------------------------------------------------------------------------------
 
+
+@dataclass(frozen=True)
+class Gait:
+    """An open-loop finger gait: action_i(t) = amplitude_i · sin(2π · frequency · t + phase_i)
+    for the task's key actuators (in :data:`dexrl.tasks.pen_spin.KEY_ACTUATORS` order), 0 being
+    the grasp."""
+
+    frequency: float
+    amplitude: tuple[float, ...]
+    phase: tuple[float, ...]
+
+
+GAITS: dict[str, Gait] = {
+    "shadow_hand": Gait(0.5, (0.621, 0.591, 0.527, 0.525, 0.354, 0.187, 0.407),
+                        (1.143, 1.353, 4.410, 0.386, 2.954, 3.911, 4.348)),
+    "shadow-like": Gait(4.0, (0.512, 0.053, 0.059, 0.194, 0.346, 0.800, 0.300),
+                        (0.707, 4.656, 1.953, 5.285, 6.085, 0.391, 4.639)),
+}  # fmt: skip
+"""The scripted baseline of each hand: the gait that twirled the pen furthest forwards in
+10 s, with the pen still held, of a small search from the settled grasp (64 random gaits,
+then rounds of 64 perturbations of the best 8 — 6 on each hand —;
+f ∈ {0.5, 1, 2, 4} Hz, amplitudes in [0, 0.8]); docs/tasks/pen-spin.md "Evaluation" gives
+its figures."""
+
+
 _FINGER_CODES = {"TH": "thumb", "FF": "index", "MF": "middle", "RF": "ring", "LF": "little"}
 
 
 def _finger(actuator: str) -> str | None:
     for code, finger in _FINGER_CODES.items():
-        if code in actuator:
+        if code in actuator.split("A_")[-1]:
             return finger
     return None
 
@@ -66,58 +92,32 @@ def _rows(a: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return np.broadcast_to(a, (obs.shape[0], a.shape[-1])).astype(np.float32)
 
 
-def scripted_gait(actuators: Sequence[str], max_steps: int = 1000, num_phases: int = 5) -> Policy:
-    """An open-loop, phase-timed finger gait that rolls the pen towards the wrist.
-
-    The phases follow the task's order (index, thumb, middle, ring, little). In its phase a
-    finger sweeps from the zero-action pose to full flexion (its proximal J3 and, for the
-    index, the distal J2/J0 too) and then stays flexed, so that the fingers flexed so far
-    hold the pen while the next one pushes; the thumb opposes (THJ5) and flexes (THJ4) onto
-    the pen in its phase. Actions for other joints stay 0 (the zero-action pose).
-
-    From the settled start state the index's sweep pushes the pen towards the fingertips and
-    the gait rolls it *backwards* (≈ −0.9 rad); :func:`wave_gait` is the scripted baseline
-    that turns the pen forwards.
-    """
+def phased_gait(gait: Gait, actuators, max_steps: int = 1000, num_phases: int = 5,
+                dt: float = 0.02) -> Policy:  # fmt: skip
+    """A manual, phase-timed script (the paper's "manual script": predefined and rigid): the
+    fingers join in in the task's phase order (index, thumb, middle, ring, little), one more
+    per phase, each moving its key actuators as ``gait`` does; fingers yet to join hold the
+    grasp. (With one finger at a time, as a first version had it, the pen did not turn.)"""
     order = [f for f, _ in task.PHASES]
-    fingers = [_finger(a) for a in actuators]
-    phase_len = max_steps // num_phases
+    owner = np.array([order.index(f) if f else -1 for f in map(_finger, actuators)])
+    full = searched_gait(gait, dt)
+    phase_len = max(1, max_steps // num_phases)
 
     def policy(obs: np.ndarray, step: int) -> np.ndarray:
         phase = min(step // phase_len, num_phases - 1)
-        into = (step - phase * phase_len) / phase_len  # 0 → 1 through the phase
-        a = np.zeros(len(actuators), dtype=np.float32)
-        for i, f in enumerate(fingers):
-            if f is None:
-                continue
-            p = order.index(f)
-            if p < phase:
-                a[i] = 1.0
-            elif p == phase:
-                a[i] = min(1.0, 2.0 * into)  # sweep in the first half of the phase, then hold
-        return _rows(a, obs)
+        return full(obs, step) * ((owner >= 0) & (owner <= phase))
 
     return policy
 
 
-def wave_gait(
-    actuators: Sequence[str], frequency: float = 1.0, dt: float = 0.02, direction: int = -1
-) -> Policy:
-    """An open-loop travelling wave through the fingers: the strongest scripted baseline found.
-
-    Each driven actuator follows ``sin(2π f t + direction · 2π k / 5)``, k its finger's place
-    in the phase order (index, thumb, middle, ring, little), over the full action range. Found
-    by a small search (f ∈ {0.5, 1, 2, 4} Hz, both directions, amplitude, with or without the
-    thumb) on the settled start state; 1 Hz, direction −1 was the most reliable. Reported next
-    to the phase-timed :func:`scripted_gait` so that the PPO rows are compared with the best
-    open-loop gait known.
-    """
-    order = [f for f, _ in task.PHASES]
-    k = np.array([order.index(f) if f else 0 for f in map(_finger, actuators)], dtype=np.float64)
-    offset = direction * 2 * np.pi * k / len(order)
+def searched_gait(gait: Gait, dt: float = 0.02) -> Policy:
+    """The open-loop :class:`Gait` as a policy (control period ``dt``): all key actuators at
+    once."""
+    amp = np.asarray(gait.amplitude, dtype=np.float64)
+    phase = np.asarray(gait.phase, dtype=np.float64)
 
     def policy(obs: np.ndarray, step: int) -> np.ndarray:
-        return _rows(np.sin(2 * np.pi * frequency * step * dt + offset), obs)
+        return _rows(amp * np.sin(2 * np.pi * gait.frequency * step * dt + phase), obs)
 
     return policy
 
@@ -129,27 +129,32 @@ def random_policy(action_dim: int, seed: int = 0) -> Policy:
 
 
 def zero_policy(action_dim: int) -> Policy:
-    """The zero action: the hand holds its start pose."""
+    """The zero action: the hand holds its grasp."""
     return lambda obs, step: np.zeros((obs.shape[0], action_dim), dtype=np.float32)
 
 
 def baseline(name: str, env, seed: int = 0) -> Policy:
     """A baseline row's policy for ``env`` (a BatchEnv of the task)."""
     t = env.task
-    if name == "scripted gait":
-        return scripted_gait(t.actuators, t.max_episode_steps, t.cfg.num_phases)
-    if name == "scripted wave gait":
-        return wave_gait(t.actuators, dt=t.control_dt)
+    if name in ("scripted gait", "searched gait"):
+        key = task.hand_key(t.hand)
+        if tuple(t.actuators) != task.KEY_ACTUATORS[key]:
+            raise ValueError(
+                f"the {name} drives the key actuators {task.KEY_ACTUATORS[key]}, "
+                f"this env drives {t.actuators}"
+            )
+        if name == "searched gait":
+            return searched_gait(GAITS[key], dt=t.control_dt)
+        return phased_gait(GAITS[key], t.actuators, t.max_episode_steps, t.cfg.num_phases,
+                           t.control_dt)  # fmt: skip
     if name == "random":
         return random_policy(t.num_actions, seed)
     if name == "zero":
         return zero_policy(t.num_actions)
-    raise KeyError(
-        f"unknown baseline '{name}'; valid: scripted gait, scripted wave gait, random, zero"
-    )
+    raise KeyError(f"unknown baseline '{name}'; valid: {', '.join(BASELINES)}, zero")
 
 
-BASELINES = ("scripted gait", "scripted wave gait", "random")
+BASELINES = ("scripted gait", "searched gait", "random")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -172,6 +177,7 @@ def run_episodes(env, policy: Policy, seed: int | None = None, max_steps: int | 
     active = np.ones(n, dtype=bool)
     reward, length = np.zeros(n), np.zeros(n, dtype=np.int64)
     rotation, n_contacts, n_expected = np.zeros(n), np.zeros(n), np.zeros(n)
+    success = np.zeros(n)
     touch, contacts, phases = [], [], []
     step = 0
     while active.any() and (max_steps is None or step < max_steps):
@@ -182,6 +188,7 @@ def run_episodes(env, policy: Policy, seed: int | None = None, max_steps: int | 
         reward[active] += rew.detach().cpu().numpy()[active]
         length[active] += 1
         rotation[active] = m["rotation"][active]
+        success[active] = m["is_success"][active]
         n_contacts[active] += m["num_contacts"][active]
         n_expected[active] += m["num_expected_contacts"][active]
         if record:
@@ -192,7 +199,6 @@ def run_episodes(env, policy: Policy, seed: int | None = None, max_steps: int | 
             # rows that ended: their later (next-episode) steps are cut off below
         active &= ~(terminated | truncated).cpu().numpy()
         step += 1
-    angle = env.task.cfg.success_metric_angle
     eps = []
     for i in range(n):
         ep = {
@@ -200,7 +206,7 @@ def run_episodes(env, policy: Policy, seed: int | None = None, max_steps: int | 
             "reward": float(reward[i]),
             "touch_accuracy": float(n_expected[i] / n_contacts[i]) if n_contacts[i] else 0.0,
             "length": int(length[i]),
-            "success": float(rotation[i] > angle),
+            "success": float(success[i]),
         }
         if record:
             t = int(length[i])

@@ -200,12 +200,14 @@ def _callback(run, cfg: Config, metrics, budget_s: float, quiet: bool):
             self.t_prev = float(metrics.rows[-1].get("time_s") or 0) if metrics.rows else 0.0
             self.pending: dict[str, float] = {}
             self.rot: list[float] = []  # final rotation (rad) of the episodes of a rollout
-            self.angle = getattr(run.cfg.task, "success_metric_angle", math.inf)
+            self.won: list[float] = []  # their success (the task's is_success)
+            self.angle = getattr(run.cfg.task, "success_angle", math.inf)
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", []):
                 if "episode" in info and "rotation" in info:
                     self.rot.append(info["rotation"])
+                    self.won.append(float(info.get("is_success", info["rotation"] > self.angle)))
             if self.num_timesteps - self.last_ckpt >= cfg.checkpoint_every:
                 save(run, self.model)
                 self.last_ckpt = self.num_timesteps
@@ -220,11 +222,11 @@ def _callback(run, cfg: Config, metrics, budget_s: float, quiet: bool):
                 p["rollout/ep_len_mean"] = float(np.mean([e["l"] for e in buf]))
             if self.rot:
                 p["rollout/ep_rotation"] = float(np.mean(self.rot))
-                p["rollout/success_rate"] = float(np.mean(np.array(self.rot) > self.angle))
+                p["rollout/success_rate"] = float(np.mean(self.won))
             for k, v in p.items():
                 if not k.startswith("rollout/ep_"):
                     self.logger.record(k, v)
-            self.pending, self.rot = p, []
+            self.pending, self.rot, self.won = p, [], []
 
         def _on_rollout_start(self) -> None:
             self.log_row()  # the logger holds the previous update's train/* values now

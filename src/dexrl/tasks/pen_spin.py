@@ -1,29 +1,35 @@
-"""Pen spinning (docs/tasks/pen-spin.md): a Shadow hand rolls a pen about its own axis.
+"""Pen spinning (docs/tasks/pen-spin.md): a Shadow hand twirls an upright pen about its own axis.
 
 Batched torch over the N worlds of a ``Sim`` (the task contract of :mod:`dexrl.envs.core`);
 the task never steps the simulator. Conventions: MuJoCo quaternions ``wxyz``; the pen is a
-cylinder along its body z axis lying across the fingers of an upward-facing hand; "rotation"
-is the twist about that axis, accumulated step by step per world so that it can pass π.
-Positive rotation is the roll towards the palm: flexing the fingers tilts the surface under the
-pen and the pen rolls down it; pushing with the thumb and the fingertips rolls it further.
+cylinder along its body z axis, standing upright (body z = world up) in the grasp of a hand
+turned on its side; "rotation" is the signed twist about that axis, accumulated step by step
+per world so that it can pass π. Positive is counter-clockwise seen from above.
 
 The scene (:func:`pen_spin_scene`): the hand — Menagerie ``shadow_hand`` when available, else
-the procedural ``shadow-like`` hand — palm up, its palm site at the world origin (x: little →
-thumb, y: wrist → fingers, z: palm normal); a free pen across the fingers, body z = world +x,
-so that its *start* (body +z) faces the index and thumb, its *end* (body −z) the little
-finger; touch sensors on the five fingertips and on three thirds of the pen (start, middle,
-end) — 8 values —, framepos / framequat / framezaxis sensors of the pen, and one MuJoCo ``contact``
-sensor per fingertip (distal body) against the pen geom, reporting up to
-:data:`CONTACT_SLOTS` contact points: the finger × pen-third contact matrix of every world is
-read from ``sensordata`` in torch (no loop over contacts), each point classed by its position
-along the pen axis.
+the procedural ``shadow-like`` hand — on its side (:data:`PALM_QUAT`: fingers forward, index on
+top, palm site at the origin), so that the fingers stack along the pen, index at the top and
+little finger at the bottom, the thumb opposed near the top; the pen's *start* (body +z) is its
+top, its *end* (body −z) its bottom. Touch sensors on the five fingertips and on three thirds of
+the pen (start, middle, end) — 8 values —, framepos / framequat / framezaxis sensors of the pen,
+and one MuJoCo ``contact`` sensor per fingertip (distal body) against the pen geom, reporting up
+to :data:`CONTACT_SLOTS` contact points: the finger × pen-third contact matrix of every world
+is read from ``sensordata`` in torch (no loop over contacts), each point classed by its
+position along the pen axis.
+
+The start state is a settled grasp (:func:`settled_start`, :data:`GRASPS`); at every reset the
+pen slides a little along its axis and turns at random about it. A drop — the pen's centre
+``drop_height`` below its start, or its axis ``drop_tilt`` from vertical — ends the episode;
+so does a success: rotation ≥ ``success_angle`` forwards with the pen upright (within
+``success_tilt``) and held (within ``held_distance`` of where it started).
 
 Observation ``policy``: hand joint positions, pen quaternion, the 8 touch values as
 log(1 + N) (``touch=False`` drops them: the no-touch baseline), with ``clock_hz`` > 0 a clock
 (episode progress and sin/cos of a ``clock_hz`` rhythm; not in the paper's observation).
 ``critic`` adds privileged state. Action: the actuators named in ``actuators`` (default
-:data:`KEY_ACTUATORS`) in [−1, 1], scaled to their ctrlrange; the others hold :data:`REST`
-(or 0 clipped to range). Episodes last 1000 steps and end early on a drop or a success.
+:data:`KEY_ACTUATORS`) in [−1, 1], absolute joint targets over their whole ctrlrange with 0 at
+the grasp (−1 → the range's low end, +1 → its high end, linear on each side); the others hold
+the grasp. Episodes last 1000 steps and end early on a drop or a success.
 """
 
 from __future__ import annotations
@@ -42,7 +48,9 @@ from dexrl.tasks.pen_spin_config import (  # noqa: F401 - the task's public name
     BONUS,
     EXPECTED,
     FINGERS,
+    GRASPS,
     KEY_ACTUATORS,
+    PALM_QUAT,
     PEN_BODY,
     PEN_GEOM,
     PEN_JOINT,
@@ -50,7 +58,6 @@ from dexrl.tasks.pen_spin_config import (  # noqa: F401 - the task's public name
     PHASE_TERMS,
     PHASES,
     PRESETS,
-    REST,
     REWARD_TERMS,
     TOUCH_NAMES,
     PenSceneConfig,
@@ -61,11 +68,13 @@ from dexrl.tasks.pen_spin_config import (  # noqa: F401 - the task's public name
 from dexrl.tasks.pen_spin_scene import (  # noqa: F401 - the task's public names
     CONTACT_SLOTS,
     check_actuators,
+    grasp_ctrl,
     hand_key,
     palm_frame,
     pen_spin_scene,
     settled_start,
 )
+from dexrl.tasks.rotations import quat_mul
 
 # ---------------------------------------------------------------------------------- maths
 _CONSTANTS = {"bonus": BONUS, "zsign": (1.0, -1.0, 1.0, -1.0)}
@@ -116,44 +125,63 @@ def phase_bonus(contacts: torch.Tensor, phase: torch.Tensor, paid: torch.Tensor)
     return torch.zeros(paid.shape, device=contacts.device).scatter_(1, col, value[:, None] * fresh)
 
 
-def dropped(pen_pos: torch.Tensor, cfg: PenSpinConfig) -> torch.Tensor:
-    """pen_pos: [B, 3] in the palm frame → [B] bool."""
-    return pen_pos[:, 2] < cfg.drop_height
+def tilt_of(axis: torch.Tensor) -> torch.Tensor:
+    """The pen's axis [B, 3] (world) → its angle from vertical (up) [B] (rad, in [0, π])."""
+    return torch.acos(torch.clamp(axis[:, 2], -1.0, 1.0))
 
 
-def succeeded(rotation: torch.Tensor, cfg: PenSpinConfig) -> torch.Tensor:
-    """rotation: [B] total rotation (rad) → [B] bool: ≥ π − tolerance."""
-    return rotation >= math.pi - cfg.success_tolerance
+def dropped(offset: torch.Tensor, tilt: torch.Tensor, cfg: PenSpinConfig) -> torch.Tensor:
+    """offset: [B, 3] pen centre − its start (world); tilt: [B] → [B] bool: fallen
+    ``drop_height`` or tipped ``drop_tilt``."""
+    return (offset[:, 2] < -cfg.drop_height) | (tilt > cfg.drop_tilt)
 
 
-def reward_terms(d_theta, dt: float, pen_pos, contacts, phase, paid, rotation,
+def succeeded(rotation: torch.Tensor, offset: torch.Tensor, tilt: torch.Tensor,
+              cfg: PenSpinConfig) -> torch.Tensor:  # fmt: skip
+    """[B] bool: rotation ≥ the success angle (``sparse_success_angle`` with ``sparse``) in
+    the rewarded, positive direction, with the pen upright (tilt ≤ ``success_tilt``) and held
+    (‖offset‖ ≤ ``held_distance``). Signed, not |rotation|: on ``shadow_hand`` a pen slipping
+    out of the thrashing fingers of a random policy turns backwards past 2.9 rad, upright and
+    within 2 cm, in 12 of 64 episodes, and never forwards (docs/tasks/pen-spin.md)."""
+    angle = cfg.sparse_success_angle if cfg.sparse else cfg.success_angle
+    held = offset.norm(dim=-1) <= cfg.held_distance
+    return (rotation >= angle) & (tilt <= cfg.success_tilt) & held
+
+
+def reward_terms(d_theta, dt: float, offset, tilt, contacts, phase, paid, rotation,
                  cfg: PenSpinConfig) -> dict[str, torch.Tensor]:  # fmt: skip
     """Every reward term, unweighted, [B] each (docs/tasks/pen-spin.md "Reward").
 
-    d_theta: [B] rotation about the pen axis this step (rad); dt: control period (s);
-    pen_pos: [B, 3] pen centre in the palm frame; contacts: [B, 5, 3] bool; phase: [B];
-    paid: [B, 5] (updated in place); rotation: [B] total rotation after this step (rad).
+    d_theta: [B] twist about the pen axis this step (rad); dt: control period (s); offset:
+    [B, 3] pen centre − its start position (world, m); tilt: [B] angle of the pen's axis from
+    vertical (rad); contacts: [B, 5, 3] bool; phase: [B]; paid: [B, 5] (updated in place);
+    rotation: [B] total twist after this step (rad).
 
     ``rotation`` Δθ; ``phase_<finger>`` the phase bonus (+10, thumb up to +15), once per
     phase; ``smooth_spin`` exp(−((ω − ω*)/σ)²), ω = Δθ/dt; ``reverse`` −max(0, −ω);
-    ``drop`` −1 below ``drop_height``; ``drift`` −max(0, ‖pen_xy‖ − drift_margin);
-    ``success`` 1 when the rotation reaches π − ``success_tolerance``.
+    ``drop`` −1 on a drop; ``drift`` −max(0, ‖offset‖ − drift_margin); ``deviation`` −tilt;
+    ``success`` 1 on a success (:func:`succeeded`).
     """
     omega = d_theta / dt
     bonus = phase_bonus(contacts, phase, paid)
     terms = {"rotation": d_theta, **dict(zip(PHASE_TERMS, bonus.unbind(1), strict=True))}
     terms["smooth_spin"] = torch.exp(-(((omega - cfg.target_speed) / cfg.speed_width) ** 2))
     terms["reverse"] = -torch.clamp(-omega, min=0.0)
-    terms["drop"] = -dropped(pen_pos, cfg).float()
-    terms["drift"] = -torch.clamp(pen_pos[:, :2].norm(dim=-1) - cfg.drift_margin, min=0.0)
-    terms["success"] = succeeded(rotation, cfg).float()
+    terms["drop"] = -dropped(offset, tilt, cfg).float()
+    terms["drift"] = -torch.clamp(offset.norm(dim=-1) - cfg.drift_margin, min=0.0)
+    terms["deviation"] = -tilt
+    terms["success"] = succeeded(rotation, offset, tilt, cfg).float()
     return terms
 
 
 def weights_of(cfg: PenSpinConfig) -> dict[str, float]:
-    """The weight of every term; with ``cfg.sparse`` only success counts."""
+    """The weight of every term: with ``cfg.sparse`` only success counts; without ``touch``
+    (the no-touch baseline) the phase contact bonuses count 0 too, so that touch is removed
+    from both the observation and the reward (the paper's no-touch row)."""
     if cfg.sparse:
         return {k: (v if k == "success" else 0.0) for k, v in cfg.weights.items()}
+    if not cfg.touch:
+        return {k: (0.0 if k in PHASE_TERMS else v) for k, v in cfg.weights.items()}
     return dict(cfg.weights)
 
 
@@ -229,13 +257,13 @@ class PenSpinTask:
         self.actuators = check_actuators(cfg.actuators or KEY_ACTUATORS[hand_key(hand)], valid)
         act = np.array([sim.name2id(obj.mjOBJ_ACTUATOR, a) for a in self.actuators])
         rng = model.actuator_ctrlrange
-        rest = np.clip([REST.get(a, 0.0) for a in valid], rng[:, 0], rng[:, 1])
+        grasp = grasp_ctrl(model, hand_key(hand))
         self.act_ids = tensor(act, torch.long)
-        # ctrl and the start state in float64, as MuJoCo has them (the dynamics of a rolling
-        # pen are chaotic: a float32 rounding of the start state changes a 400-step episode)
+        # ctrl and the start state in float64, as MuJoCo has them
         f64 = torch.float64
         self.ctrl_lo, self.ctrl_hi = tensor(rng[act, 0], f64), tensor(rng[act, 1], f64)
-        self.rest_ctrl = tensor(rest, f64)
+        self.grasp_ctrl = tensor(grasp, f64)
+        self.act_grasp = self.grasp_ctrl[self.act_ids]
         jid = [sim.name2id(obj.mjOBJ_JOINT, j) for j in hand.joints]
         self.joint_qadr = tensor(model.jnt_qposadr[jid], torch.long)
         pj = sim.name2id(obj.mjOBJ_JOINT, PEN_JOINT)
@@ -253,12 +281,11 @@ class PenSpinTask:
         self.third = cfg.scene.pen_half_length / 3
         palm_pos, palm_rot = palm_frame(model, hand.palm_site)
         self.palm_pos, self.palm_rot = tensor(palm_pos), tensor(palm_rot)
-        ctrl0 = rest.copy()
-        ctrl0[act] = rng[act, 0] + 0.5 * (rng[act, 1] - rng[act, 0])  # a zero action, as
-        # action_to_ctrl computes it (the settling is chaotic: a rounding changes the start)
-        qpos0, ctrl0 = settled_start(model, ctrl0, cfg.scene)
+        qpos0, ctrl0 = settled_start(model, grasp, cfg.scene)
         self.start_qpos, self.start_ctrl = tensor(qpos0, f64), tensor(ctrl0, f64)
         self.start_quat = self.start_qpos[self.pen_qadr + 3 : self.pen_qadr + 7].float()
+        self.start_pos = tensor(np.zeros((n, 3)))
+        """Each world's pen centre at its reset (world, m): drops, drift and "held" refer to it."""
         self.expected = tensor(EXPECTED, torch.bool)
         self.num_actions = len(self.actuators)
         self.substeps = cfg.scene.substeps
@@ -267,6 +294,7 @@ class PenSpinTask:
         self.weights = weights_of(cfg)
         self.rotation = torch.zeros(n, device=dev)
         self.prev_quat = self.start_quat.repeat(n, 1)
+        self.start_pos[:] = self.start_qpos[self.pen_qadr : self.pen_qadr + 3].float()
         self.paid = torch.zeros((n, len(PHASES)), dtype=torch.bool, device=dev)
         self.episode_steps = torch.zeros(n, dtype=torch.long, device=dev)
         self.last_state: PenSpinState | None = None
@@ -292,33 +320,38 @@ class PenSpinTask:
             third=self.third,
         )
 
-    def pen_pos_palm(self, st: PenSpinState) -> torch.Tensor:
-        """Pen centre in the palm frame [N, 3]."""
-        return (st.pen_pos - self.palm_pos) @ self.palm_rot
-
     # ---------------------------------------------------------------------------- resets
     def sample_reset(self, ids: torch.Tensor, generator: torch.Generator) -> Reset:
-        """The settled start state with U(−init_noise, init_noise) on the pen's position along
-        its axis (world x: the pen stays in its crease); per-world counters cleared."""
-        k = ids.numel()
+        """The settled grasp, the pen slid U(−init_noise, init_noise) m along its axis and
+        turned U(−π, π) about it; per-world counters cleared."""
+        k, dev = ids.numel(), self.device
         qpos = self.start_qpos.repeat(k, 1)
-        noise = torch.rand(k, generator=generator, device=self.device, dtype=torch.float64) * 2 - 1
-        qpos[:, self.pen_qadr] += self.cfg.init_noise * noise
+        u = torch.rand((k, 2), generator=generator, device=dev, dtype=torch.float64) * 2 - 1
+        a = self.pen_qadr
+        axis = pen_axis(self.start_quat[None].double())  # [1, 3]
+        qpos[:, a : a + 3] += self.cfg.init_noise * u[:, :1] * axis
+        half = 0.5 * math.pi * u[:, 1]
+        twist = torch.stack((torch.cos(half), 0 * half, 0 * half, torch.sin(half)), -1)
+        qpos[:, a + 3 : a + 7] = quat_mul(self.start_qpos[a + 3 : a + 7].expand(k, 4), twist)
+        quat = qpos[:, a + 3 : a + 7].float()
         # out of place: the last StepResult's metrics and state still refer to the old tensors
         self.rotation = self.rotation.index_fill(0, ids, 0.0)
-        self.prev_quat = self.prev_quat.index_copy(0, ids, self.start_quat.expand(k, 4))
+        self.prev_quat = self.prev_quat.index_copy(0, ids, quat)
+        self.start_pos = self.start_pos.index_copy(0, ids, qpos[:, a : a + 3].float())
         self.paid[ids] = False
         self.episode_steps[ids] = 0
-        cols = torch.arange(qpos.shape[1], device=self.device)
+        cols = torch.arange(qpos.shape[1], device=dev)
         return Reset(qpos_cols=cols, qpos=qpos, ctrl=self.start_ctrl.repeat(k, 1))
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
-        """action [N, A] in [−1, 1] → ctrl [N, nu]: driven actuators over their ctrlrange, the
-        others at REST."""
+        """action [N, A] in [−1, 1] → ctrl [N, nu]: the driven actuators' absolute targets over
+        their whole range with 0 at the grasp (linear from the grasp to each end), the others
+        at the grasp."""
         a = torch.clamp(action.double(), -1.0, 1.0)
-        ctrl = self.rest_ctrl.repeat(a.shape[0], 1)
-        ctrl[:, self.act_ids] = self.ctrl_lo + (a + 1.0) * 0.5 * (self.ctrl_hi - self.ctrl_lo)
+        ctrl = self.grasp_ctrl.repeat(a.shape[0], 1)
+        g = self.act_grasp
+        ctrl[:, self.act_ids] = g + torch.where(a >= 0, self.ctrl_hi - g, g - self.ctrl_lo) * a
         return ctrl
 
     # ---------------------------------------------------------------------------- maths
@@ -330,8 +363,9 @@ class PenSpinTask:
         self.rotation = self.rotation + d_theta
         phase = phase_of(self.episode_steps, cfg.max_episode_steps, cfg.num_phases)
         contacts = st.contacts
-        terms = reward_terms(d_theta, self.control_dt, self.pen_pos_palm(st), contacts, phase,
-                             self.paid, self.rotation, cfg)  # fmt: skip
+        offset, tilt = st.pen_pos - self.start_pos, tilt_of(st.pen_axis)
+        terms = reward_terms(d_theta, self.control_dt, offset, tilt, contacts, phase, self.paid,
+                             self.rotation, cfg)  # fmt: skip
         self.episode_steps += 1
         self.last_state, self.last_phase = st, phase
         drop, success = terms["drop"] < 0, terms["success"] > 0
@@ -347,6 +381,7 @@ class PenSpinTask:
             "phase": phase.float(),
             "is_success": terms["success"],
             "dropped": -terms["drop"],
+            "tilt": tilt,
             "num_contacts": num,
             "num_expected_contacts": expected,
         }
@@ -364,7 +399,8 @@ class PenSpinTask:
             w = (2 * math.pi * self.cfg.clock_hz * self.control_dt) * self.episode_steps.float()
             parts.append(torch.stack((progress, torch.sin(w), torch.cos(w)), -1))
         policy = torch.cat(parts, -1)
-        critic = torch.cat((policy, self.pen_pos_palm(st), st.pen_linvel, 0.1 * st.pen_angvel,
+        offset = (st.pen_pos - self.start_pos) @ self.palm_rot  # palm frame
+        critic = torch.cat((policy, offset, st.pen_linvel, 0.1 * st.pen_angvel,
                             self.rotation[:, None], progress[:, None]), -1)  # fmt: skip
         return {"policy": policy, "critic": critic}
 
@@ -372,7 +408,7 @@ class PenSpinTask:
         """Per-world Gymnasium info entries. The adapters add the terms and the metrics, and a
         metric of the same name (``rotation``, ``phase``, ``is_success``, ``dropped``) then
         gives the value of the step just taken (of the ended episode, on an autoreset)."""
-        pen_pos = self.pen_pos_palm(st)
+        offset, tilt = st.pen_pos - self.start_pos, tilt_of(st.pen_axis)
         out = {
             "pen_pos": st.pen_pos,
             "pen_quat": st.pen_quat,
@@ -380,8 +416,9 @@ class PenSpinTask:
             "phase": phase_of(self.episode_steps, self.cfg.max_episode_steps, self.cfg.num_phases),
             "step": self.episode_steps,
             "contacts": st.contacts,
-            "is_success": succeeded(self.rotation, self.cfg),
-            "dropped": dropped(pen_pos, self.cfg),
+            "is_success": succeeded(self.rotation, offset, tilt, self.cfg),
+            "dropped": dropped(offset, tilt, self.cfg),
+            "tilt": tilt,
         }
         out.update({name: st.touch[:, i] for i, name in enumerate(TOUCH_NAMES)})
         return out

@@ -27,20 +27,68 @@ PHASES: tuple[tuple[str, dict[str, float]], ...] = (
     ("little", {"end": 10.0}),
 )
 PHASE_TERMS = tuple(f"phase_{finger}" for finger, _ in PHASES)
-REWARD_TERMS = ("rotation", *PHASE_TERMS, "smooth_spin", "reverse", "drop", "drift", "success")
+REWARD_TERMS = (
+    "rotation",
+    *PHASE_TERMS,
+    "smooth_spin",
+    "reverse",
+    "drop",
+    "drift",
+    "deviation",
+    "success",
+)
 
-# "7 key joints of thumb, index, middle, ring, little" (docs/tasks/pen-spin.md): the thumb's
-# opposition (THJ5) and flexion (THJ4) bring its tip onto the pen; each finger's proximal
-# flexion (J3) tilts the surface under the pen; the index also gets its distal flexion.
+# "7 key joints of thumb, index, middle, ring, little" (the paper does not list them), chosen for
+# the upright grasp: the fingertips press the pen against the opposed thumb, and each finger's
+# flexion moves its pad across the pen, tangentially to it: the thumb's rotation (THJ5) and
+# flexion (THJ2), the index's proximal (J3) and distal (J0 / J2) flexion, and the distal flexion
+# of the middle, ring and little fingers. The other actuators hold the grasp.
 KEY_ACTUATORS: dict[str, tuple[str, ...]] = {
-    "shadow-like": ("A_THJ5", "A_THJ4", "A_FFJ3", "A_FFJ2", "A_MFJ3", "A_RFJ3", "A_LFJ3"),
-    "shadow_hand": ("rh_A_THJ5", "rh_A_THJ4", "rh_A_FFJ3", "rh_A_FFJ0", "rh_A_MFJ3",
-                    "rh_A_RFJ3", "rh_A_LFJ3"),
+    "shadow-like": ("A_THJ5", "A_THJ2", "A_FFJ3", "A_FFJ2", "A_MFJ2", "A_RFJ2", "A_LFJ2"),
+    "shadow_hand": ("rh_A_THJ5", "rh_A_THJ2", "rh_A_FFJ3", "rh_A_FFJ0", "rh_A_MFJ0",
+                    "rh_A_RFJ0", "rh_A_LFJ0"),
 }  # fmt: skip
 
-REST: dict[str, float] = {}
-"""The ctrl of actuators a policy does not drive (missing → 0 clipped to the ctrlrange, a flat
-hand; the thumb then lies beside the palm, clear of the pen)."""
+PALM_QUAT = (0.5, -0.5, -0.5, -0.5)
+"""Orientation of the palm site in the world (wxyz): palm x (little → thumb) = world +z,
+palm y (wrist → fingers) = world +x, palm normal = world +y. The hand is turned on its side,
+fingers pointing forward, index on top, so that the fingers stack along a vertical pen."""
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A hand's settled upright grasp: where the pen stands (palm frame, m; its axis along palm
+    x, i.e. vertical) and where each actuator sits, as a fraction of its ctrlrange (names
+    without the hand's ``A_`` / ``rh_A_`` prefix; unlisted actuators at 0.5, ``LFJ5`` and the
+    wrist as given). Found by a local search over the pen position and the thumb and finger
+    flexions for a grasp that keeps the pen within 4 mm of its settled height and within 10° of
+    vertical over 5 s, with as many fingertips on it as it can, the thumb's first
+    (docs/tasks/pen-spin.md "Scene")."""
+
+    pen_pos: tuple[float, float, float]
+    ctrl: dict[str, float]
+
+
+GRASPS: dict[str, Grasp] = {
+    "shadow_hand": Grasp(
+        pen_pos=(0.0, 0.075, 0.044),
+        ctrl={"THJ5": 0.91, "THJ4": 0.81, "THJ3": 0.5, "THJ2": 0.665, "THJ1": 0.684,
+              "FFJ3": 0.985, "FFJ0": 0.406, "MFJ3": 1.0, "MFJ0": 0.035, "RFJ3": 0.78,
+              "RFJ0": 0.40, "LFJ3": 0.645, "LFJ0": 0.231, "LFJ5": 0.0, "WRJ2": 0.75,
+              "WRJ1": 0.59},
+    ),
+    "shadow-like": Grasp(
+        pen_pos=(0.0, 0.073, 0.035),
+        ctrl={"THJ5": 1.0, "THJ4": 0.708, "THJ3": 0.5, "THJ2": 0.171, "THJ1": 0.696,
+              "FFJ3": 0.901, "FFJ2": 0.217, "MFJ3": 0.594, "MFJ2": 0.179, "RFJ3": 0.755,
+              "RFJ2": 0.421, "LFJ3": 0.65, "LFJ2": 0.181, "LFJ5": 0.0},
+    ),
+}  # fmt: skip
+
+
+def grasp_ctrl_fraction(hand_key: str, actuator: str) -> float:
+    """Where ``actuator`` sits in the grasp of hand ``hand_key``, as a fraction of its range."""
+    return GRASPS[hand_key].ctrl.get(actuator.split("A_")[-1], 0.5)
 
 
 def phase_bonus_table() -> np.ndarray:
@@ -72,30 +120,29 @@ class PenSceneConfig:
     pen_radius: float = 0.008
     """Pen radius (m)."""
     pen_half_length: float = 0.06
-    """Half the pen length (m): it spans index to little finger."""
+    """Half the pen length (m): it spans the index to the little finger."""
     pen_mass: float = 0.015
     """Pen mass (kg)."""
-    pen_y: float = 0.06
-    """Where the pen is dropped along the fingers, palm frame (m): near the knuckles."""
-    drop_z: float = 0.03
-    """Height above the palm plane the pen is dropped from when the start state is made (m)."""
     friction: float = 1.0
     """Sliding friction of the pen."""
-    timestep: float = 0.002
-    """Physics step (s)."""
-    substeps: int = 10
+    timestep: float = 0.004
+    """Physics step (s). 4 ms steps the Menagerie hand 2.2× faster than 2 ms (its mesh
+    collisions dominate a step) and gave the same baselines (docs/tasks/pen-spin.md)."""
+    substeps: int = 5
     """Physics steps per control step (control at 50 Hz)."""
     touch_radius: float = 0.016
     """Radius of the fingertip touch zones (m)."""
-    settle_time: float = 10.0
-    """Longest time (s) the dropped pen is left to settle into the start state; settling stops
-    earlier once the pen is at rest (after a fixed 1 s the pen still rolled, and a zero action
-    then rolled it by −1.3 rad over ~6 s)."""
+    grasp_time: float = 0.6
+    """Time (s) the pen is held in place while the fingers close on it (start state)."""
+    settle_time: float = 3.0
+    """Time (s) the released pen settles in the grasp before the start state is taken (after
+    1 s the thumb was still closing onto the pen)."""
 
 
 def _default_weights() -> dict[str, float]:
     return {"rotation": 20.0, **{t: 1.0 for t in PHASE_TERMS}, "smooth_spin": 0.1,
-            "reverse": 1.0, "drop": 50.0, "drift": 20.0, "success": 100.0}  # fmt: skip
+            "reverse": 1.0, "drop": 50.0, "drift": 20.0, "deviation": 1.0,
+            "success": 100.0}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -108,27 +155,33 @@ class PenSpinConfig:
     touch: bool = True
     """Include the 8 touch values in the observation (False: the no-touch baseline)."""
     init_noise: float = 0.005
-    """Uniform noise (m) on the pen's initial position along its axis at reset."""
+    """At reset the pen slides U(−init_noise, init_noise) m along its axis in the grasp and
+    turns U(−π, π) about it (its pose re-drawn; the grasp is unchanged)."""
     clock_hz: float = 0.0
     """0 (the paper's observation): no clock. > 0: append the episode progress step/max_steps
-    (which tells the policy the reward phase) and sin/cos(2π · clock_hz · t). Used by the
-    ``cpu`` preset: without a time input a deterministic policy has no rhythm to drive a
-    finger gait with."""
+    (which tells the policy the reward phase) and sin/cos(2π · clock_hz · t)."""
     sparse: bool = False
-    """Reward success only (the sparse-reward baseline): every other weight counts as 0."""
+    """Reward success only (the sparse-reward baseline): every other weight counts as 0, and
+    success is paid at ``sparse_success_angle``."""
     max_episode_steps: int = 1000
     """Episode length in control steps."""
     num_phases: int = 5
     """Time phases the episode is cut into; must equal len(PHASES)."""
-    success_tolerance: float = 0.24
-    """Success when the rotation reaches π − this (rad); 0.24 ⇒ ≈ 2.902 rad, just above the
-    evaluation's 2.9 rad, so that an episode ended as a success always counts as one."""
-    success_metric_angle: float = 2.9
-    """Rotation (rad) counted as a success by the evaluation protocol."""
-    drop_height: float = -0.04
-    """The pen has dropped when its centre is this far below the palm plane (m)."""
-    drift_margin: float = 0.06
-    """Horizontal distance of the pen from the palm centre tolerated without penalty (m)."""
+    success_angle: float = 2.9
+    """Rotation (rad, forwards: the rewarded direction) with the pen held upright that is a
+    success (ends the episode)."""
+    sparse_success_angle: float = 3.0
+    """The success angle of the sparse-reward baseline (the paper: ≥ 3.0 rad)."""
+    success_tilt: float = 0.35
+    """Largest angle (rad, 20°) of the pen's axis from vertical for a success ("upright")."""
+    held_distance: float = 0.02
+    """Largest distance (m) of the pen's centre from where it started for a success ("held")."""
+    drop_height: float = 0.03
+    """Drop: the pen's centre is this far (m) below its start height."""
+    drop_tilt: float = 0.7
+    """Drop: the pen's axis is this far (rad, 40°) from vertical (it tipped over)."""
+    drift_margin: float = 0.01
+    """Distance (m) of the pen's centre from where it started tolerated without penalty."""
     target_speed: float = 1.0
     """Spin speed (rad/s) the smooth-spin term rewards most."""
     speed_width: float = 1.0
@@ -159,11 +212,16 @@ class PenSpinConfig:
                              f"got {list(self.weights)}")  # fmt: skip
         if self.clock_hz < 0 or self.init_noise < 0:
             raise ValueError("clock_hz and init_noise must be >= 0")
+        for name in ("success_angle", "sparse_success_angle", "success_tilt", "held_distance",
+                     "drop_height", "drop_tilt"):  # fmt: skip
+            if getattr(self, name) <= 0:
+                raise ValueError(f"PenSpinConfig.{name} must be > 0, got {getattr(self, name)}")
 
 
 PRESETS: dict[str, PenSpinConfig] = {
     "paper": PenSpinConfig(),
-    # the clock: without it the deterministic policy reached 1.35 rad / 17 % success (100k
-    # steps, seed 0), with it 1.96 rad / 56 % (docs/tasks/pen-spin.md)
+    # a clock in the observation (not the paper's): a deterministic policy gets a rhythm to
+    # drive a finger gait with. Measured on the former lying-pen scene (1.35 → 1.96 rad at 100k
+    # steps); not yet re-measured on the upright pen
     "cpu": PenSpinConfig(clock_hz=1.0),
 }

@@ -1,4 +1,5 @@
-"""The pen-spinning scene and its settled start state (docs/tasks/pen-spin.md)."""
+"""The pen-spinning scene (an upright pen in a hand on its side) and its settled grasp
+(docs/tasks/pen-spin.md)."""
 
 from __future__ import annotations
 
@@ -11,12 +12,15 @@ from dexrl.models import scenes
 from dexrl.models.hands import HandSpec
 from dexrl.tasks.pen_spin_config import (  # noqa: F401
     FINGERS,
+    GRASPS,
+    PALM_QUAT,
     PEN_BODY,
     PEN_GEOM,
     PEN_JOINT,
     PEN_SITES,
     TOUCH_NAMES,
     PenSceneConfig,
+    grasp_ctrl_fraction,
 )
 
 
@@ -43,26 +47,39 @@ def _contact_sensor(scene, name: str, tip_body: str) -> None:
                      intprm=[mask, 0, CONTACT_SLOTS])  # fmt: skip
 
 
+def _quat_mat(q) -> np.ndarray:
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, dtype=float))
+    return m.reshape(3, 3)
+
+
 def pen_spin_scene(hand: HandSpec, cfg: PenSceneConfig) -> mujoco.MjSpec:
-    """The pen-spinning scene (see the module doc string)."""
+    """The pen-spinning scene: the hand on its side (:data:`PALM_QUAT`, palm site at the
+    origin), the pen upright where the hand's grasp holds it (:data:`GRASPS`), its body z
+    (the *start*) up, towards the index; sensors as the module doc of
+    :mod:`dexrl.tasks.pen_spin` lists them."""
     scene = mujoco.MjSpec()
     scene.modelname = f"pen_spin_{hand.name}"
     scene.compiler.degree = False
     scene.option.timestep = cfg.timestep
     scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    scenes.attach_hand(scene, hand)
+    # elliptic friction cones with impratio 10 (MuJoCo's advice for grasping, and Menagerie's
+    # Shadow scenes): with pyramidal cones and impratio 1 the held pen creeps down and tips
+    # (shadow-like: 58° within 5 s); with these it stays within 2 mm and 4° over 20 s
+    scene.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    scene.option.impratio = 10.0
+    scenes.attach_hand(scene, hand, palm_quat=PALM_QUAT)
     r, h = cfg.pen_radius, cfg.pen_half_length
-    z0 = -0.003 + r + 0.002  # the fingers' palmar surface is ~3 mm below the palm plane
-    quat = [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]  # body z = world +x
-    pen = scene.worldbody.add_body(name=PEN_BODY, pos=[0.0, cfg.pen_y, z0], quat=quat)
+    pos = _quat_mat(PALM_QUAT) @ np.asarray(GRASPS[hand_key(hand)].pen_pos)
+    pen = scene.worldbody.add_body(name=PEN_BODY, pos=list(pos))  # body z = world z: upright
     pen.add_freejoint(name=PEN_JOINT)
     pen.add_geom(name=PEN_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, h, 0],
                  mass=cfg.pen_mass, rgba=[0.1, 0.3, 0.9, 1], condim=4,
                  friction=[cfg.friction, 0.005, 0.0001])  # fmt: skip
     pen.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.001, r * 0.5, h * 0.98],
                  pos=[r * 0.95, 0, 0], contype=0, conaffinity=0, mass=0,
-                 rgba=[1, 1, 1, 1])  # a stripe, so that the roll shows in renders  # fmt: skip
-    # start (body +z, thumb side), middle, end (body −z, little side): a third each
+                 rgba=[1, 1, 1, 1])  # a stripe, so that the twist shows in renders  # fmt: skip
+    # start (body +z, top: index and thumb), middle, end (body −z, bottom: little): a third each
     third = 2 * h / 3
     for name, z in zip(PEN_SITES, (third, 0.0, -third), strict=True):
         pen.add_site(name=f"pen_{name}", type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -79,8 +96,18 @@ def pen_spin_scene(hand: HandSpec, cfg: PenSceneConfig) -> mujoco.MjSpec:
                          objname=PEN_BODY)  # fmt: skip
     for f in FINGERS:
         _contact_sensor(scene, f"contact_{f}", scene.site(hand.fingertips[f]).parent.name)
-    scenes.add_visuals(scene, lookat=(0.0, cfg.pen_y, 0.0))
+    scenes.add_visuals(scene, lookat=tuple(pos))
+    # facing the palm (world +y), a little above the pen
+    scene.worldbody.add_camera(name="front", pos=[pos[0], pos[1] + 0.3, pos[2] + 0.05],
+                               xyaxes=[-1, 0, 0, 0, -0.17, 0.98])  # fmt: skip
     return scene
+
+
+def grasp_ctrl(model: mujoco.MjModel, key: str) -> np.ndarray:
+    """ctrl [nu] of the grasp of hand ``key`` (:data:`GRASPS`) on ``model``."""
+    rng = model.actuator_ctrlrange
+    frac = np.array([grasp_ctrl_fraction(key, model.actuator(i).name) for i in range(model.nu)])
+    return rng[:, 0] + frac * (rng[:, 1] - rng[:, 0])
 
 
 def check_actuators(names, valid: list[str]) -> tuple[str, ...]:
@@ -100,43 +127,30 @@ _SETTLED: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def settled_start(model: mujoco.MjModel, ctrl: np.ndarray, cfg: PenSceneConfig):
-    """The start state (qpos [nq], ctrl [nu]), computed once per model and ctrl (cached).
+    """The start state (qpos [nq], ctrl [nu]): a settled grasp, computed once per model and
+    ctrl (cached).
 
-    The hand first moves to the pose ``ctrl`` (a zero action) commands with the pen held
-    clear above it; then the pen is dropped across the fingers and left to settle, rolling
-    into the crease between the flexed fingers and the palm, until it is at rest (checked
-    every 0.1 s, twice in a row, after ≥ 1 s; at most ``settle_time``). From there a zero action
-    does nothing and a rotation needs the fingers to roll the pen.
+    The pen is held where the scene placed it (upright in the hand) while the hand closes on it
+    under ``ctrl`` for ``grasp_time``; then it is released and the grasp settles for
+    ``settle_time``. From there a zero action keeps holding it (it creeps ~0.15 rad over 20 s).
     """
     size = mujoco.mj_sizeModel(model)
     buf = np.zeros(size, dtype=np.uint8)
     mujoco.mj_saveModel(model, None, buf)
-    key = (hashlib.sha1(buf.tobytes()).hexdigest(), ctrl.tobytes(), cfg.pen_y, cfg.drop_z,
+    key = (hashlib.sha1(buf.tobytes()).hexdigest(), ctrl.tobytes(), cfg.grasp_time,
            cfg.settle_time)  # fmt: skip
-    if key in _SETTLED:
-        return tuple(a.copy() for a in _SETTLED[key])
-    d = mujoco.MjData(model)
-    j = model.joint(PEN_JOINT)
-    qa, da = int(j.qposadr[0]), int(j.dofadr[0])
-    palm_pos, palm_rot = palm_frame(model)
-    d.ctrl[:] = ctrl
-    held = d.qpos[qa : qa + 7].copy()
-    held[2] = 0.5
-    dt = model.opt.timestep
-    for _ in range(int(0.5 / dt)):
-        d.qpos[qa : qa + 7] = held
-        d.qvel[da : da + 6] = 0
-        mujoco.mj_step(model, d)
-    d.qpos[qa : qa + 3] = palm_pos + palm_rot @ np.array([0.0, cfg.pen_y, cfg.drop_z])
-    d.qvel[da : da + 6] = 0
-    chunk, still = max(1, int(0.1 / dt)), 0
-    for i in range(max(1, int(cfg.settle_time / (chunk * dt)))):
-        mujoco.mj_step(model, d, nstep=chunk)
-        v = d.qvel[da : da + 6]
-        still = still + 1 if (np.abs(v[:3]).max() < 1e-3 and np.abs(v[3:]).max() < 1e-2) else 0
-        if still >= 2 and (i + 1) * chunk * dt >= 1.0:
-            break
-    _SETTLED[key] = (d.qpos.copy(), d.ctrl.copy())
+    if key not in _SETTLED:
+        d = mujoco.MjData(model)
+        j = model.joint(PEN_JOINT)
+        qa, da = int(j.qposadr[0]), int(j.dofadr[0])
+        d.ctrl[:] = ctrl
+        held = d.qpos[qa : qa + 7].copy()
+        for _ in range(max(1, int(round(cfg.grasp_time / model.opt.timestep)))):
+            d.qpos[qa : qa + 7] = held
+            d.qvel[da : da + 6] = 0
+            mujoco.mj_step(model, d)
+        mujoco.mj_step(model, d, nstep=max(1, int(round(cfg.settle_time / model.opt.timestep))))
+        _SETTLED[key] = (d.qpos.copy(), d.ctrl.copy())
     return tuple(a.copy() for a in _SETTLED[key])
 
 
