@@ -99,11 +99,11 @@ def test_reward_terms_hand_computed():
     t = task.reward_terms(d_theta, dt, offset, tilt, contacts, phase, paid, rotation, cfg)
     assert set(t) == set(task.REWARD_TERMS)
     t = {k: v.numpy() for k, v in t.items()}
-    np.testing.assert_allclose(t["rotation"], [0.02, -0.01])
+    np.testing.assert_allclose(t["rotation"], [0.02, 0.0])  # world 1 is not held: no progress
     np.testing.assert_allclose(t["phase_thumb"], [15.0, 0.0])  # the thumb's best: the middle
     for name in ("phase_index", "phase_middle", "phase_ring", "phase_little"):
         np.testing.assert_allclose(t[name], [0.0, 0.0])
-    np.testing.assert_allclose(t["smooth_spin"], [1.0, np.exp(-(1.5**2))], rtol=1e-6)
+    np.testing.assert_allclose(t["smooth_spin"], [1.0, 0.0], rtol=1e-6)
     np.testing.assert_allclose(t["reverse"], [0.0, -0.5], rtol=1e-6)
     np.testing.assert_allclose(t["drop"], [0.0, -1.0])
     np.testing.assert_allclose(t["drift"], [-(0.015 - 0.01), -(0.04 - 0.01)], atol=1e-6)

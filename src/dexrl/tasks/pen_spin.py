@@ -157,15 +157,20 @@ def reward_terms(d_theta, dt: float, offset, tilt, contacts, phase, paid, rotati
     vertical (rad); contacts: [B, 5, 3] bool; phase: [B]; paid: [B, 5] (updated in place);
     rotation: [B] total twist after this step (rad).
 
-    ``rotation`` Δθ; ``phase_<finger>`` the phase bonus (+10, thumb up to +15), once per
-    phase; ``smooth_spin`` exp(−((ω − ω*)/σ)²), ω = Δθ/dt; ``reverse`` −max(0, −ω);
+    ``rotation`` Δθ while held (within ``held_distance`` and ``success_tilt``, else 0);
+    ``phase_<finger>`` the phase bonus (+10, thumb up to +15), once per phase;
+    ``smooth_spin`` exp(−((ω − ω*)/σ)²) while held, ω = Δθ/dt; ``reverse`` −max(0, −ω);
     ``drop`` −1 on a drop; ``drift`` −max(0, ‖offset‖ − drift_margin); ``deviation`` −tilt;
     ``success`` 1 on a success (:func:`succeeded`).
     """
     omega = d_theta / dt
     bonus = phase_bonus(contacts, phase, paid)
-    terms = {"rotation": d_theta, **dict(zip(PHASE_TERMS, bonus.unbind(1), strict=True))}
-    terms["smooth_spin"] = torch.exp(-(((omega - cfg.target_speed) / cfg.speed_width) ** 2))
+    # twist progress counts only while the pen is held upright: a pen slipping out of the hand
+    # also spins, and a first PPO run learned to fling it forwards (+1.5 rad in 16 steps, then
+    # the drop) when that was paid
+    held = ((offset.norm(dim=-1) <= cfg.held_distance) & (tilt <= cfg.success_tilt)).float()
+    terms = {"rotation": d_theta * held, **dict(zip(PHASE_TERMS, bonus.unbind(1), strict=True))}
+    terms["smooth_spin"] = held * torch.exp(-(((omega - cfg.target_speed) / cfg.speed_width) ** 2))
     terms["reverse"] = -torch.clamp(-omega, min=0.0)
     terms["drop"] = -dropped(offset, tilt, cfg).float()
     terms["drift"] = -torch.clamp(offset.norm(dim=-1) - cfg.drift_margin, min=0.0)
