@@ -2,7 +2,7 @@
 "Evaluation").
 
 ``dexrl eval RUN`` runs the protocol (:mod:`dexrl.eval.pen_spin`) on rows: the scripted
-phase-timed gait, the scripted wave gait, the random policy (on the run's hand and task
+phase-timed gait, the searched open-loop gait, the random policy (on the run's hand and task
 settings, full reward and touch on) and the run's PPO policy, plus ``--rows RUN2 ...``;
 tables go to ``RUN/eval/eval.{csv,md}``. ``dexrl plot RUN...`` draws the training curves and,
 per run, the per-fingertip touch over one episode and the finger × pen-third contact heat map
