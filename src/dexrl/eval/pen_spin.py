@@ -71,11 +71,11 @@ GAITS: dict[str, Gait] = {
     "shadow-like": Gait(4.0, (0.512, 0.053, 0.059, 0.194, 0.346, 0.800, 0.300),
                         (0.707, 4.656, 1.953, 5.285, 6.085, 0.391, 4.639)),
 }  # fmt: skip
-"""The scripted baseline of each hand: the gait that twirled the pen furthest forwards in
-10 s, with the pen still held, of a small search from the settled grasp (64 random gaits,
-then rounds of 64 perturbations of the best 8 — 6 on each hand —;
-f ∈ {0.5, 1, 2, 4} Hz, amplitudes in [0, 0.8]); docs/tasks/pen-spin.md "Evaluation" gives
-its figures."""
+"""Each hand's gait, used by both gait baselines: the one that twirled the pen furthest
+forwards in 10 s, with the pen still held, in a small search from the settled grasp (64 random
+gaits, one episode each, then rounds of 64 perturbations of the best 8: 3 rounds on
+``shadow_hand``, 6 on ``shadow-like``; f ∈ {0.5, 1, 2, 4} Hz, amplitudes in [0, 0.8]).
+docs/tasks/pen-spin.md "Evaluation" gives its protocol figures."""
 
 
 _FINGER_CODES = {"TH": "thumb", "FF": "index", "MF": "middle", "RF": "ring", "LF": "little"}

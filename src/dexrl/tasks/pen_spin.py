@@ -136,6 +136,12 @@ def dropped(offset: torch.Tensor, tilt: torch.Tensor, cfg: PenSpinConfig) -> tor
     return (offset[:, 2] < -cfg.drop_height) | (tilt > cfg.drop_tilt)
 
 
+def held_upright(offset: torch.Tensor, tilt: torch.Tensor, cfg: PenSpinConfig) -> torch.Tensor:
+    """[B] bool: the pen is held (‖offset‖ ≤ ``held_distance``) and upright (tilt ≤
+    ``success_tilt``)."""
+    return (offset.norm(dim=-1) <= cfg.held_distance) & (tilt <= cfg.success_tilt)
+
+
 def succeeded(rotation: torch.Tensor, offset: torch.Tensor, tilt: torch.Tensor,
               cfg: PenSpinConfig) -> torch.Tensor:  # fmt: skip
     """[B] bool: rotation ≥ the success angle (``sparse_success_angle`` with ``sparse``) in
@@ -144,8 +150,7 @@ def succeeded(rotation: torch.Tensor, offset: torch.Tensor, tilt: torch.Tensor,
     out of the thrashing fingers of a random policy turns backwards past 2.9 rad, upright and
     within 2 cm, in 12 of 64 episodes, and never forwards (docs/tasks/pen-spin.md)."""
     angle = cfg.sparse_success_angle if cfg.sparse else cfg.success_angle
-    held = offset.norm(dim=-1) <= cfg.held_distance
-    return (rotation >= angle) & (tilt <= cfg.success_tilt) & held
+    return (rotation >= angle) & held_upright(offset, tilt, cfg)
 
 
 def reward_terms(d_theta, dt: float, offset, tilt, contacts, phase, paid, rotation,
@@ -168,7 +173,7 @@ def reward_terms(d_theta, dt: float, offset, tilt, contacts, phase, paid, rotati
     # twist progress counts only while the pen is held upright: a pen slipping out of the hand
     # also spins, and a first PPO run learned to fling it forwards (+1.5 rad in 16 steps, then
     # the drop) when that was paid
-    held = ((offset.norm(dim=-1) <= cfg.held_distance) & (tilt <= cfg.success_tilt)).float()
+    held = held_upright(offset, tilt, cfg).float()
     terms = {"rotation": d_theta * held, **dict(zip(PHASE_TERMS, bonus.unbind(1), strict=True))}
     terms["smooth_spin"] = held * torch.exp(-(((omega - cfg.target_speed) / cfg.speed_width) ** 2))
     terms["reverse"] = -torch.clamp(-omega, min=0.0)
@@ -223,6 +228,11 @@ class PenSpinState:
     touch: torch.Tensor  # [N, 8] raw touch values (N), TOUCH_NAMES order
     contact_slots: torch.Tensor  # [N, 5 fingers, CONTACT_SLOTS, 4]: found, point (world)
     third: float  # L/6 (m): the pen thirds' boundaries along its axis
+
+    @functools.cached_property
+    def tilt(self) -> torch.Tensor:
+        """[N] angle of the pen's axis from vertical (rad)."""
+        return tilt_of(self.pen_axis)
 
     @functools.cached_property
     def contacts(self) -> torch.Tensor:
@@ -289,7 +299,7 @@ class PenSpinTask:
         qpos0, ctrl0 = settled_start(model, grasp, cfg.scene)
         self.start_qpos, self.start_ctrl = tensor(qpos0, f64), tensor(ctrl0, f64)
         self.start_quat = self.start_qpos[self.pen_qadr + 3 : self.pen_qadr + 7].float()
-        self.start_pos = tensor(np.zeros((n, 3)))
+        self.start_pos = self.start_qpos[self.pen_qadr : self.pen_qadr + 3].float().repeat(n, 1)
         """Each world's pen centre at its reset (world, m): drops, drift and "held" refer to it."""
         self.expected = tensor(EXPECTED, torch.bool)
         self.num_actions = len(self.actuators)
@@ -299,7 +309,6 @@ class PenSpinTask:
         self.weights = weights_of(cfg)
         self.rotation = torch.zeros(n, device=dev)
         self.prev_quat = self.start_quat.repeat(n, 1)
-        self.start_pos[:] = self.start_qpos[self.pen_qadr : self.pen_qadr + 3].float()
         self.paid = torch.zeros((n, len(PHASES)), dtype=torch.bool, device=dev)
         self.episode_steps = torch.zeros(n, dtype=torch.long, device=dev)
         self.last_state: PenSpinState | None = None
@@ -368,7 +377,7 @@ class PenSpinTask:
         self.rotation = self.rotation + d_theta
         phase = phase_of(self.episode_steps, cfg.max_episode_steps, cfg.num_phases)
         contacts = st.contacts
-        offset, tilt = st.pen_pos - self.start_pos, tilt_of(st.pen_axis)
+        offset, tilt = st.pen_pos - self.start_pos, st.tilt
         terms = reward_terms(d_theta, self.control_dt, offset, tilt, contacts, phase, self.paid,
                              self.rotation, cfg)  # fmt: skip
         self.episode_steps += 1
@@ -413,7 +422,7 @@ class PenSpinTask:
         """Per-world Gymnasium info entries. The adapters add the terms and the metrics, and a
         metric of the same name (``rotation``, ``phase``, ``is_success``, ``dropped``) then
         gives the value of the step just taken (of the ended episode, on an autoreset)."""
-        offset, tilt = st.pen_pos - self.start_pos, tilt_of(st.pen_axis)
+        offset, tilt = st.pen_pos - self.start_pos, st.tilt
         out = {
             "pen_pos": st.pen_pos,
             "pen_quat": st.pen_quat,

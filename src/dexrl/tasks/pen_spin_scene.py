@@ -47,12 +47,6 @@ def _contact_sensor(scene, name: str, tip_body: str) -> None:
                      intprm=[mask, 0, CONTACT_SLOTS])  # fmt: skip
 
 
-def _quat_mat(q) -> np.ndarray:
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(q, dtype=float))
-    return m.reshape(3, 3)
-
-
 def pen_spin_scene(hand: HandSpec, cfg: PenSceneConfig) -> mujoco.MjSpec:
     """The pen-spinning scene: the hand on its side (:data:`PALM_QUAT`, palm site at the
     origin), the pen upright where the hand's grasp holds it (:data:`GRASPS`), its body z
@@ -70,7 +64,8 @@ def pen_spin_scene(hand: HandSpec, cfg: PenSceneConfig) -> mujoco.MjSpec:
     scene.option.impratio = 10.0
     scenes.attach_hand(scene, hand, palm_quat=PALM_QUAT)
     r, h = cfg.pen_radius, cfg.pen_half_length
-    pos = _quat_mat(PALM_QUAT) @ np.asarray(GRASPS[hand_key(hand)].pen_pos)
+    pos = np.zeros(3)  # the grasp's pen position, palm frame → world (palm site at the origin)
+    mujoco.mju_rotVecQuat(pos, np.asarray(GRASPS[hand_key(hand)].pen_pos), np.asarray(PALM_QUAT))
     pen = scene.worldbody.add_body(name=PEN_BODY, pos=list(pos))  # body z = world z: upright
     pen.add_freejoint(name=PEN_JOINT)
     pen.add_geom(name=PEN_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, h, 0],
@@ -132,7 +127,8 @@ def settled_start(model: mujoco.MjModel, ctrl: np.ndarray, cfg: PenSceneConfig):
 
     The pen is held where the scene placed it (upright in the hand) while the hand closes on it
     under ``ctrl`` for ``grasp_time``; then it is released and the grasp settles for
-    ``settle_time``. From there a zero action keeps holding it (it creeps ~0.15 rad over 20 s).
+    ``settle_time``. From there a zero action keeps holding it upright for the whole episode
+    (docs/tasks/pen-spin.md "Scene" gives how far it turns meanwhile).
     """
     size = mujoco.mj_sizeModel(model)
     buf = np.zeros(size, dtype=np.uint8)
