@@ -201,13 +201,13 @@ def _callback(run, cfg: Config, metrics, budget_s: float, quiet: bool):
             self.pending: dict[str, float] = {}
             self.rot: list[float] = []  # final rotation (rad) of the episodes of a rollout
             self.won: list[float] = []  # their success (the task's is_success)
-            self.angle = getattr(run.cfg.task, "success_angle", math.inf)
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", []):
                 if "episode" in info and "rotation" in info:
                     self.rot.append(info["rotation"])
-                    self.won.append(float(info.get("is_success", info["rotation"] > self.angle)))
+                if "episode" in info and "is_success" in info:
+                    self.won.append(float(info["is_success"]))
             if self.num_timesteps - self.last_ckpt >= cfg.checkpoint_every:
                 save(run, self.model)
                 self.last_ckpt = self.num_timesteps
@@ -222,6 +222,7 @@ def _callback(run, cfg: Config, metrics, budget_s: float, quiet: bool):
                 p["rollout/ep_len_mean"] = float(np.mean([e["l"] for e in buf]))
             if self.rot:
                 p["rollout/ep_rotation"] = float(np.mean(self.rot))
+            if self.won:
                 p["rollout/success_rate"] = float(np.mean(self.won))
             for k, v in p.items():
                 if not k.startswith("rollout/ep_"):
