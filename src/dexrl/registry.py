@@ -163,10 +163,18 @@ def _gym_vector_env(name: str, num_envs: int = 16, hand: str | None = None, **kw
     return GymVectorEnv(lambda n: make_env(name, n, hand, **kw), num_envs)
 
 
+GYM_ENVS: dict[str, str] = {"dexrl/Grasp-v0": "dexrl.envs.grasp:GraspEnv"}
+"""Gymnasium ids of envs that are not :class:`~dexrl.envs.core.BatchEnv` tasks (one step is a
+whole scripted motion of one world; docs/architecture.md) → their entry points."""
+
+
 def register_gym() -> None:
     """Register every task's Gymnasium id (idempotent; ``import dexrl`` calls it)."""
     import gymnasium as gym
 
+    for env_id, entry_point in GYM_ENVS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point)
     for entry in TASKS.values():
         if entry.env_id not in gym.registry:
             gym.register(

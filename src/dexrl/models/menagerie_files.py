@@ -98,6 +98,22 @@ MODELS: dict[str, _Model] = {
 }
 
 
+ROBOTS: dict[str, str] = {
+    "universal_robots_ur5e": "ur5e.xml",
+    "shadow_dexee": "shadow_dexee.xml",
+    "robotiq_2f85": "2f85.xml",
+}
+"""The other Menagerie models dexrl uses (arms and grippers) → their XML in the model folder."""
+
+
+def _xml_name(name: str) -> str:
+    if name in MODELS:
+        return MODELS[name].xml
+    if name in ROBOTS:
+        return ROBOTS[name]
+    raise KeyError(f"unknown Menagerie model '{name}'; known: {', '.join([*MODELS, *ROBOTS])}")
+
+
 def menagerie_root() -> Path | None:
     """The folder named by ``MENAGERIE_ROOT``, or None when it is unset."""
     root = os.environ.get("MENAGERIE_ROOT")
@@ -111,13 +127,14 @@ def _not_found(name: str, why: str) -> MenagerieNotFoundError:
 
 
 def model_xml(name: str, *, download: bool = True) -> Path:
-    """Path of hand ``name``'s XML; ``download=False`` never lets mujoco-menagerie fetch it."""
-    model = MODELS[name]
+    """Path of model ``name``'s XML (a hand of :data:`MODELS` or a robot of :data:`ROBOTS`);
+    ``download=False`` never lets mujoco-menagerie fetch it."""
+    xml_name = _xml_name(name)
     root = menagerie_root()
     if root is not None:
-        xml = root / name / model.xml
+        xml = root / name / xml_name
         if not xml.is_file():
-            raise _not_found(name, f"MENAGERIE_ROOT={root} holds no {name}/{model.xml}")
+            raise _not_found(name, f"MENAGERIE_ROOT={root} holds no {name}/{xml_name}")
         return xml
     try:
         import mujoco_menagerie as mm
@@ -135,14 +152,14 @@ def model_xml(name: str, *, download: bool = True) -> Path:
         raise
     except Exception as e:  # MenagerieError, DownloadError, OSError: no network, no cache
         raise _not_found(name, f"mujoco-menagerie could not provide it ({e})") from e
-    xml = folder / model.xml
+    xml = folder / xml_name
     if not xml.is_file():
-        raise _not_found(name, f"mujoco-menagerie's copy at {folder} has no {model.xml}")
+        raise _not_found(name, f"mujoco-menagerie's copy at {folder} has no {xml_name}")
     return xml
 
 
 def available(name: str) -> bool:
-    """Whether hand ``name``'s files are on disk now (never downloads)."""
+    """Whether model ``name``'s files are on disk now (never downloads)."""
     try:
         model_xml(name, download=False)
     except (MenagerieNotFoundError, KeyError):
