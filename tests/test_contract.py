@@ -16,6 +16,7 @@ from dexrl import registry
 from dexrl.envs.core import END_REASONS, EndReason
 
 HAND = "shadow-like"  # every task runs on the procedural Shadow geometry
+BATCH_TASKS = [n for n in registry.names() if registry.get(n).batch]
 
 
 def _roll(task: str, seed: int, steps: int = 6, n: int = 3):
@@ -30,7 +31,7 @@ def _roll(task: str, seed: int, steps: int = 6, n: int = 3):
     return env, out
 
 
-@pytest.mark.parametrize("task", registry.names())
+@pytest.mark.parametrize("task", BATCH_TASKS)
 def test_every_task_keeps_the_contract(task):
     env, out = _roll(task, seed=3)
     weights = env.task.weights
@@ -61,7 +62,7 @@ def test_every_task_keeps_the_contract(task):
     assert not all(torch.equal(a[0]["critic"], b[0]["critic"]) for a, b in zip(out, other))
 
 
-@pytest.mark.parametrize("task", registry.names())
+@pytest.mark.parametrize("task", BATCH_TASKS)
 def test_every_task_has_gymnasium_env_and_vector_env(task):
     from gymnasium.utils.env_checker import check_env
 
@@ -75,6 +76,17 @@ def test_every_task_has_gymnasium_env_and_vector_env(task):
     obs, reward, terminated, truncated, info = venv.step(venv.action_space.sample())
     assert obs["policy"].shape[0] == 4 and reward.shape == (4,) and "end_reason" in info
     venv.close()
+
+
+def test_non_batched_tasks_are_refused_by_make_env_and_check_their_hands():
+    non_batch = [n for n in registry.names() if not registry.get(n).batch]
+    assert "grasp" in non_batch
+    with pytest.raises(TypeError, match=r"gymnasium.make\('dexrl/Grasp-v0'"):
+        registry.make_env("grasp", 1)
+    registry.check_hand("grasp", "two-finger")
+    with pytest.raises(KeyError, match="unknown hand 'shadow-like' for task 'grasp'; valid: three"):
+        registry.check_hand("grasp", "shadow-like")
+    assert "dexrl/Grasp-v0" in gym.registry
 
 
 def test_registry_refuses_unknown_names():

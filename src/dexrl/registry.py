@@ -33,6 +33,12 @@ class TaskEntry:
     default_hand: str = "shadow-like"
     """Hand name, or ``module:function`` returning one."""
     description: str = ""
+    batch: bool = True
+    """A :class:`~dexrl.envs.core.BatchEnv` task (``task`` is its task class). False: ``task``
+    is a Gymnasium env class of its own (one step is a whole scripted motion of one world,
+    such as a grasp attempt), built by its learner; ``hands`` then lists its hands."""
+    hands: str = ""
+    """``module:ATTR``, the hand (gripper) names a non-batch task accepts."""
 
 
 TASKS: dict[str, TaskEntry] = {}
@@ -67,6 +73,21 @@ register(
         evaluation="dexrl.eval.pen_spin_cli",
         default_hand="dexrl.tasks.pen_spin:default_hand",
         description="Shadow Hand pen spinning with touch and phase rewards (docs/tasks/pen-spin.md)",
+    )
+)
+register(
+    TaskEntry(
+        name="grasp",
+        env_id="dexrl/Grasp-v0",
+        task="dexrl.envs.grasp:GraspEnv",
+        config="dexrl.envs.grasp:GraspConfig",
+        presets="dexrl.envs.grasp:PRESETS",
+        learner="fcn-q",
+        evaluation="dexrl.eval.grasp_cli",
+        default_hand="three-finger",
+        description="UR5e grasping from height maps, three-finger hand or 2F-85 (docs/tasks/grasp.md)",
+        batch=False,
+        hands="dexrl.models.grasp_scene:GRIPPERS",
     )
 )
 register(
@@ -118,6 +139,19 @@ def default_hand(name: str) -> str:
     return load(h)() if ":" in h else h
 
 
+def check_hand(name: str, hand: str) -> None:
+    """Refuse a hand task ``name`` cannot use (naming the valid ones) before any work."""
+    entry = get(name)
+    if entry.batch:
+        from dexrl.models import hands
+
+        hands.get(hand)
+        return
+    valid = list(load(entry.hands))
+    if hand not in valid:
+        raise KeyError(f"unknown hand '{hand}' for task '{name}'; valid: {', '.join(valid)}")
+
+
 def make_env(
     name: str,
     num_envs: int = 1,
@@ -139,6 +173,9 @@ def make_env(
     from dexrl.models import hands
 
     entry = get(name)
+    if not entry.batch:
+        raise TypeError(f"task '{name}' is not a batched task: make it with "
+                        f"gymnasium.make('{entry.env_id}', ...)")  # fmt: skip
     cfg = preset(name, preset_name) if cfg is None else cfg
     try:
         cfg = config_mod.override(cfg, **overrides)
@@ -163,20 +200,15 @@ def _gym_vector_env(name: str, num_envs: int = 16, hand: str | None = None, **kw
     return GymVectorEnv(lambda n: make_env(name, n, hand, **kw), num_envs)
 
 
-GYM_ENVS: dict[str, str] = {"dexrl/Grasp-v0": "dexrl.envs.grasp:GraspEnv"}
-"""Gymnasium ids of envs that are not :class:`~dexrl.envs.core.BatchEnv` tasks (one step is a
-whole scripted motion of one world; docs/architecture.md) → their entry points."""
-
-
 def register_gym() -> None:
     """Register every task's Gymnasium id (idempotent; ``import dexrl`` calls it)."""
     import gymnasium as gym
 
-    for env_id, entry_point in GYM_ENVS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point)
     for entry in TASKS.values():
-        if entry.env_id not in gym.registry:
+        if not entry.batch and entry.env_id not in gym.registry:
+            gym.register(id=entry.env_id, entry_point=entry.task)
+    for entry in TASKS.values():
+        if entry.batch and entry.env_id not in gym.registry:
             gym.register(
                 id=entry.env_id,
                 entry_point=functools.partial(_gym_env, entry.name),

@@ -60,6 +60,11 @@ class GraspConfig:
             raise ValueError("max_attempts, settle_time and drop_margin must be >= 0")
 
 
+PRESETS: dict[str, GraspConfig] = {"paper": GraspConfig(), "cpu": GraspConfig()}
+"""The grasping env's named settings (the same scene either way; the learner presets
+differ)."""
+
+
 def _look_at(pos, target) -> list[float]:
     """MuJoCo camera ``xyaxes`` looking from ``pos`` at ``target`` (world z up)."""
     f = np.subtract(target, pos, dtype=float)

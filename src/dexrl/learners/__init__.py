@@ -16,9 +16,9 @@ LEARNERS = {
     "rsl-ppo": "dexrl.learners.rsl_ppo",
     "sb3-ppo": "dexrl.learners.sb3_ppo",
     "rsl-distill": "dexrl.learners.rsl_distill",
+    "fcn-q": "dexrl.learners.fcn_q",
 }
-"""Family name → module. Planned: ``rlpd`` (SAC / RLPD with a multi-head critic), ``fcn-q``
-(pixel-wise Q-learning)."""
+"""Family name → module. Planned: ``rlpd`` (SAC / RLPD with a multi-head critic)."""
 
 
 def get(name: str):

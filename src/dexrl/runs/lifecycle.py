@@ -219,20 +219,21 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
                 f"'{args.resume}' was trained by '{run.learner}', not '{args.learner}'"
             )
         return run
-    from dexrl.models import hands
-
     hand = args.hand or registry.default_hand(task)
-    hands.get(hand)  # unknown hands refused before any work
+    registry.check_hand(task, hand)  # unknown hands refused before any work
     cfg = resolve_config(task, args.preset, args.sets, args.learner)
-    # build the task once before any folder exists: a bad setting (an unknown actuator, a
-    # value the task refuses) fails here, with nothing written
-    env = registry.make_env(task, 1, hand, cfg.task, nthread=1)
-    try:
-        check = getattr(learner_module(task, args.learner), "check_config", None)
-        if check is not None:  # e.g. a distillation teacher that fits this task and hand
-            check(cfg.learner, task, hand, env=env)
-    finally:
-        env.close()
+    check = getattr(learner_module(task, args.learner), "check_config", None)
+    if registry.get(task).batch:
+        # build the task once before any folder exists: a bad setting (an unknown actuator,
+        # a value the task refuses) fails here, with nothing written
+        env = registry.make_env(task, 1, hand, cfg.task, nthread=1)
+        try:
+            if check is not None:  # e.g. a distillation teacher that fits this task and hand
+                check(cfg.learner, task, hand, env=env)
+        finally:
+            env.close()
+    elif check is not None:  # a non-batch task's configs check themselves when built
+        check(cfg.learner, task, hand, env=None)
     if world > 1 and args.name is None:
         raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
     return Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
