@@ -130,3 +130,15 @@ def test_train_resume_eval_and_export_from_the_cli(tmp_path):
     q = net(torch.zeros(1, S, S, 3, dtype=torch.uint8), torch.zeros(1, S, S))
     assert q.shape == (1, 16, S, S)
     assert cli.main(["train", "grasp", "--hand", "shadow_hand", "--run-dir", root]) == 2
+    # shipped, it loads and acts on the env's observation
+    from dexrl import pretrained
+    from dexrl.pretrained.ship import ship
+
+    dest = ship(run, "test/grasp-tiny", "# tiny\n", root=tmp_path / "pkg")
+    policy = pretrained.load_folder(dest, "test/grasp-tiny")
+    assert policy.task == "grasp" and policy.hand == "two-finger"
+    obs = {"color": np.zeros((S, S, 3), np.uint8), "depth": np.zeros((S, S), np.float32)}
+    action = policy.act(obs)
+    assert action.dtype == np.int64 and action.shape == (3,) and 0 <= action[0] < 16
+    with pytest.raises(ValueError, match="observation dict"):
+        policy.act(np.zeros(3))

@@ -80,14 +80,16 @@ def yaw_of(rotation: int) -> float:
 
 
 class GraspEnv(gym.Env):
-    """See the module doc. ``info``: ``success``, ``objects_left``, ``grasp_point`` (world,
+    """See the module doc; ``hand`` is another name for ``gripper``. ``info``: ``success``, ``objects_left``, ``grasp_point`` (world,
     m), ``reason`` (the primitive's outcome), ``object`` (kind grasped or touched, "" if none),
     ``attempts``."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(self, gripper: str = "three-finger", scenario: str = "mixed",
-                 cfg: GraspConfig | None = None, render_mode: str | None = None) -> None:  # fmt: skip
+                 cfg: GraspConfig | None = None, render_mode: str | None = None,
+                 hand: str | None = None) -> None:  # fmt: skip
+        gripper = hand or gripper  # ``hand``, as every dexrl env names it (dexrl.pretrained)
         if gripper not in gs.GRIPPERS:
             raise ValueError(f"unknown gripper '{gripper}'; valid: {', '.join(gs.GRIPPERS)}")
         if scenario not in gs.SCENARIOS:

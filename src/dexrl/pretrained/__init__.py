@@ -175,10 +175,16 @@ class PretrainedPolicy:
     def act(self, obs) -> Any:
         """The deterministic action (numpy float32 [A], clipped to [−1, 1]) for ONE env's
         observation: the Gymnasium env's dict of arrays (``policy``/``critic``), or the
-        ``policy`` array alone. Advances the recurrent state."""
+        ``policy`` array alone. Advances the recurrent state. (A grasping policy takes the
+        env's ``color`` / ``depth`` dict and returns its int64 (rotation, row, col).)"""
         import numpy as np
 
         groups = self.obs_groups
+        if getattr(self._actor, "raw_obs", False):  # a dict of images, a discrete action
+            if not isinstance(obs, Mapping) or any(g not in obs for g in groups):
+                raise ValueError(f"policy '{self.name}' reads an observation dict with "
+                                 f"{groups}; got {type(obs).__name__}")  # fmt: skip
+            return np.asarray(self._actor.act(obs), dtype=np.int64)
         if not isinstance(obs, Mapping):
             if len(groups) != 1:
                 raise ValueError(
@@ -259,7 +265,42 @@ def _load_sb3_ppo(run, task_cfg, checkpoint=None):
     return actor
 
 
-LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "sb3-ppo": _load_sb3_ppo}
+class _GraspActor:
+    """A grasping FCN (``fcn-q``) restored from a run's checkpoint: height-map dict in,
+    greedy (rotation, row, col) out."""
+
+    raw_obs = True
+
+    def __init__(self, run, task_cfg, checkpoint: str | Path | None = None) -> None:
+        from dexrl.learners import fcn_q
+
+        self.task_config = task_cfg
+        self.actor = fcn_q.load_actor(run, None, checkpoint)
+        self.size = int(task_cfg.heightmap_size)
+        ck = run.load_checkpoint(checkpoint)
+        self.checkpoint_info = {"attempts": int(ck.get("attempts", 0))}
+        self.num_actions = 3
+        self.obs_groups = ["color", "depth"]
+        self.obs_dims = {"color": self.size * self.size * 3, "depth": self.size * self.size}
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs) -> Any:
+        import numpy as np
+
+        s = self.size
+        o = {"color": np.asarray(obs["color"], np.uint8).reshape(s, s, 3),
+             "depth": np.asarray(obs["depth"], np.float32).reshape(s, s)}  # fmt: skip
+        return np.array(self.actor.act(o), dtype=np.int64)
+
+
+def _load_fcn_q(run, task_cfg, checkpoint=None):
+    return _GraspActor(run, task_cfg, checkpoint)
+
+
+LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "sb3-ppo": _load_sb3_ppo,
+                                          "fcn-q": _load_fcn_q}  # fmt: skip
 """Learner family → ``loader(run, task_cfg, checkpoint=None)`` returning an actor with
 ``task_config``, ``checkpoint_info``, ``num_actions``, ``obs_groups``, ``obs_dims``,
 ``reset()`` and ``act(dict of 1-D float32 arrays) -> array [A]``."""
