@@ -5,14 +5,17 @@
 
 The paper trains ≥ 200k steps with n_steps 8192 (``--preset paper``). This CPU benchmark
 defaults to ``--preset cpu`` (``dexrl.learners.sb3_ppo.PRESETS`` and
-``dexrl.tasks.pen_spin.PRESETS``: n_steps 2048, batch 512, log_std_init −1, VecNormalize, the
-task's 1 Hz clock observation) and a fixed budget per variant (``--timesteps``). Rows: the
-scripted phase-timed gait, the searched open-loop gait (a reference), the random policy,
-PPO (full), PPO (sparse reward), PPO (no touch); each evaluated with the same protocol (3 seeds × ``--episodes``
-episodes, deterministic = mean actions). ``--stochastic`` adds the PPO rows again with sampled
-actions, labelled as such. See docs/tasks/pen-spin.md "Evaluation".
+``dexrl.tasks.pen_spin.PRESETS``: trial PS7's recipe, 8 worlds × 256 steps per update,
+exploration std 0.1, VecNormalize, the task's 0.5 Hz clock, twist progress weighted 50) and a
+fixed budget per run (``--timesteps``, default 1.5 M steps: about an hour of one thread).
+Rows: the scripted phase-timed gait, the searched open-loop gait (a reference), the random
+policy, then PPO (full), PPO (sparse reward) and PPO (no touch), each trained with every
+``--train-seeds`` seed. Every run is evaluated with the same protocol (3 evaluation seeds ×
+``--episodes`` episodes, deterministic = mean actions); a PPO row is the mean ± std over its
+training seeds of the runs' protocol means. ``--stochastic`` adds the PPO rows again with
+sampled actions. See docs/tasks/pen-spin.md "Evaluation".
 
-    python bench/learn_pen_spin.py --timesteps 200000 --hand shadow-like --stochastic
+    python bench/learn_pen_spin.py --train-seeds 0 --variants full --timesteps 600000
 """
 
 from __future__ import annotations
@@ -21,22 +24,25 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+
 from dexrl import cli
 from dexrl.eval import pen_spin as ev
 from dexrl.eval import pen_spin_cli
 from dexrl.learners import sb3_ppo
+from dexrl.runs.lifecycle import Run
 
 TASK = "pen-spin"
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--timesteps", type=int, default=200_000)
+    p.add_argument("--timesteps", type=int, default=None, help="per run (default: the preset's)")
     p.add_argument("--preset", choices=sorted(sb3_ppo.PRESETS), default="cpu")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="overrides")
     p.add_argument("--hand", default=None, help="default: the task's (shadow_hand if present)")
     p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--root", default="runs/bench_pen_spin")
     p.add_argument("--variants", nargs="+", default=list(sb3_ppo.VARIANTS))
     p.add_argument("--stochastic", action="store_true", help="also rows with sampled actions")
@@ -62,29 +68,44 @@ def main() -> int:
         print(ev.to_markdown(results))
         return 0
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    done: list[str] = []
+    runs: dict[str, list[str]] = {}
     t0 = time.time()
+    sets = [x for kv in a.set for x in ("--set", kv)]
+    steps = ["--timesteps", str(a.timesteps)] if a.timesteps else []
     for variant in a.variants:
-        t = time.time()
-        name = f"{stamp}-{variant}"
-        sets = [x for kv in a.set for x in ("--set", kv)]
-        rc = cli.main(["train", TASK, "--variant", variant, "--timesteps", str(a.timesteps),
-                       "--seed", str(a.seed), "--preset", a.preset, "--hand", a.hand, *sets,
-                       "--run-dir", a.root, "--name", name, "--quiet"])  # fmt: skip
-        if rc != 0:
-            return rc
-        done.append(str(Path(a.root) / TASK / name))
-        dt = time.time() - t
-        print(f"trained {variant}: {dt:.0f} s ({a.timesteps / dt:.0f} steps/s) → {done[-1]}",
-              flush=True)  # fmt: skip
+        for seed in a.train_seeds:
+            t = time.time()
+            name = f"{stamp}-{variant}-s{seed}"
+            rc = cli.main(["train", TASK, "--variant", variant, *steps, "--seed", str(seed),
+                           "--preset", a.preset, "--hand", a.hand, *sets, "--threads", "1",
+                           "--run-dir", a.root, "--name", name, "--quiet"])  # fmt: skip
+            if rc != 0:
+                return rc
+            runs.setdefault(variant, []).append(str(Path(a.root) / TASK / name))
+            n = sb3_ppo.load_model(Run.open(runs[variant][-1]))[0].num_timesteps
+            dt = time.time() - t
+            print(f"trained {variant} seed {seed}: {n:,} steps in {dt:.0f} s "
+                  f"({n / dt:.0f} steps/s) → {runs[variant][-1]}", flush=True)  # fmt: skip
     t = time.time()
     cfg = ev.EvalConfig(episodes=a.episodes)
-    results = pen_spin_cli.evaluate_rows(done, cfg)
-    if a.stochastic:
-        results.update(pen_spin_cli.evaluate_rows(done, cfg, deterministic=False, baselines=()))
+    first = next(iter(runs.values()))[0]
+    results = pen_spin_cli.evaluate_rows([first], cfg)
+    results.pop(next(k for k in results if k.startswith("PPO")))
+    modes = [True, False] if a.stochastic else [True]
+    for deterministic in modes:
+        for variant, paths in runs.items():
+            per_run = [next(v for k, v in pen_spin_cli.evaluate_rows([p], cfg, deterministic,
+                                                                     baselines=()).items())
+                       for p in paths]  # fmt: skip
+            name = pen_spin_cli.ROW_NAMES[variant] + ("" if deterministic else ", sampled actions")
+            name += f" ({len(paths)} training seeds)"
+            results[name] = {k: (float(np.mean([r[k][0] for r in per_run])),
+                                 float(np.std([r[k][0] for r in per_run])))
+                             for k in ev.METRICS}  # fmt: skip
     out = Path(a.root) / TASK / f"{stamp}-table"
     ev.write_tables(results, out)
     print(f"evaluated in {time.time() - t:.0f} s; total {time.time() - t0:.0f} s; tables in {out}")
+    print("PPO rows: mean ± std over training seeds of each run's mean over 3 evaluation seeds")
     print(ev.to_markdown(results))
     return 0
 

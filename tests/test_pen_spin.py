@@ -377,7 +377,8 @@ def test_bad_set_key_refused():
                                                        "weights.drop=3", "actuators=A_FFJ3,A_MFJ3"])  # fmt: skip
     assert cfg.learner.n_steps == 64 and cfg.task.scene.pen_radius == 0.01
     assert cfg.task.weights["drop"] == 3 and cfg.task.actuators == ("A_FFJ3", "A_MFJ3")
-    assert cfg.task.clock_hz == 1.0 and cfg.learner.normalize  # the cpu presets
+    assert cfg.task.clock_hz == 0.5 and cfg.learner.normalize  # the cpu presets (trial PS7)
+    assert cfg.learner.n_envs == 8 and cfg.task.weights["rotation"] == 50.0
 
 
 def test_cli_end_to_end(tmp_path, capsys):
@@ -386,7 +387,8 @@ def test_cli_end_to_end(tmp_path, capsys):
     from dexrl.runs.lifecycle import Run
 
     root = tmp_path / "runs"
-    common = ["--preset", "cpu", "--hand", HAND, "--set", "n_steps=128", "--set", "batch_size=64",
+    common = ["--preset", "cpu", "--hand", HAND, "--set", "n_envs=1", "--set", "n_steps=128",
+              "--set", "batch_size=64",
               "--set", "max_episode_steps=100", "--set", "n_epochs=2", "--run-dir", str(root),
               "--quiet"]  # fmt: skip
     assert cli.main(["train", "pen-spin", "--timesteps", "256", "--name", "a", *common]) == 0
@@ -395,7 +397,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert meta["task"] == "pen-spin" and meta["learner"] == "sb3-ppo" and meta["hand"] == HAND
     conf = meta["config"]
     assert conf["learner"]["normalize"] and conf["learner"]["n_steps"] == 128
-    assert conf["task"]["clock_hz"] == 1.0 and conf["task"]["touch"] is True
+    assert conf["task"]["clock_hz"] == 0.5 and conf["task"]["touch"] is True
     ck = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
     assert ck["timesteps"] == 256 and ck["vecnormalize"]["obs_rms"]["mean"].shape == (37,)
     assert (run / "checkpoints" / "model_256.pt").is_file()

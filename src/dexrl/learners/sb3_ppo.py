@@ -86,11 +86,19 @@ class Config:
 
 PRESETS: dict[str, Config] = {
     "paper": Config(),
-    # for a 2-core CPU (100k-step runs, docs/tasks/pen-spin.md): n_steps 2048 (97 updates in
-    # 200k steps, not 24); log_std_init −1 (with std 1 the noise itself spins the pen and the
-    # mean action learned does nothing); normalize (rewards span 0.1 to −60); and the task's
-    # clock. Dropped: log_std_init −2 (never spins), ent_coef 0, gSDE.
-    "cpu": Config(n_steps=2048, batch_size=512, log_std_init=-1.0, normalize=True),
+    # for a 2-core CPU, the recipe of trial PS7 (docs/tasks/pen-spin.md "Measured"): 8 worlds
+    # × 256 steps per update (2048), minibatch 512; exploration std 0.1 (log_std_init −2.3:
+    # the std-0.2 jitter of PS6 turned the held pen backwards by ~2.6 rad an episode, and a
+    # gait survives no noise at all); normalize (rewards span 0.1 to −200). Dropped: gSDE
+    # (PS5 dropped the pen sooner)
+    "cpu": Config(
+        n_envs=8,
+        n_steps=256,
+        batch_size=512,
+        log_std_init=-2.3,
+        normalize=True,
+        total_timesteps=1_500_000,
+    ),  # fmt: skip
 }
 
 

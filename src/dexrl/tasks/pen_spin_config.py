@@ -220,8 +220,12 @@ class PenSpinConfig:
 
 PRESETS: dict[str, PenSpinConfig] = {
     "paper": PenSpinConfig(),
-    # a clock in the observation (not the paper's): a deterministic policy gets a rhythm to
-    # drive a finger gait with. Measured on the former lying-pen scene (1.35 → 1.96 rad at 100k
-    # steps); not yet re-measured on the upright pen
-    "cpu": PenSpinConfig(clock_hz=1.0),
+    # the recipe of trial PS7 (docs/tasks/pen-spin.md "Measured"), the first to twirl the
+    # upright pen: a 0.5 Hz clock in the observation (not the paper's; a rhythm at the
+    # frequency of the searched gait), twist progress weighted 50, and a drop that costs
+    # more than holding on (reverse 0.1, drop 200)
+    "cpu": PenSpinConfig(
+        clock_hz=0.5,
+        weights={**_default_weights(), "rotation": 50.0, "reverse": 0.1, "drop": 200.0},
+    ),
 }
