@@ -170,3 +170,40 @@ def test_ship_round_trip(tmp_path, monkeypatch):
     p.reset()
     a = p.act({"policy": np.zeros(p.obs_dims["policy"], np.float32)})
     assert a.shape == (p.action_dim,) and np.all(np.abs(a) <= 1)
+
+
+def _menagerie(*names):
+    from dexrl.models import menagerie_files
+
+    return pytest.mark.skipif(not all(menagerie_files.available(n) for n in names),
+                              reason=f"needs the Menagerie {', '.join(names)} (MENAGERIE_ROOT)")  # fmt: skip
+
+
+@_menagerie("shadow_hand")
+def test_the_shipped_pen_spinning_policy_twirls_the_pen():
+    policy = pretrained.load("pen-spin/shadow_hand")
+    env = policy.make_env()
+    obs, _ = env.reset(seed=123)
+    policy.reset()
+    for _ in range(400):
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        if terminated or truncated:
+            break
+    env.close()
+    assert info["is_success"] and info["rotation"] >= 2.9, info["rotation"]
+
+
+@_menagerie("universal_robots_ur5e", "shadow_dexee")
+def test_the_shipped_grasping_policy_picks_an_object():
+    policy = pretrained.load("grasp/three-finger")
+    assert policy.task == "grasp" and policy.hand == "three-finger"
+    env = policy.make_env(scenario="large-sphere")
+    obs, info = env.reset(seed=10_001)
+    wins = 0
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        wins += int(reward)
+        if terminated or truncated:
+            break
+    env.close()
+    assert wins >= 2, info
