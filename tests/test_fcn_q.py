@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -115,11 +117,14 @@ def test_train_resume_eval_and_export_from_the_cli(tmp_path):
     from dexrl.runs.common import read_metrics
 
     root = str(tmp_path)
-    args = ["train", "grasp", "--hand", "two-finger", "--set", "scenario=cube",
+    args = ["train", "grasp", "--gripper", "two-finger", "--scenario", "cube",
             "--timesteps", "10", "--run-dir", root, "--name", "g", "--quiet", "--threads", "1"]  # fmt: skip
     assert cli.main(args) == 0
     run = tmp_path / "grasp" / "g"
     assert read_metrics(run)[-1]["attempts"] == 10
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["hand"] == "two-finger" and meta["config"]["learner"]["scenario"] == "cube"
+    assert list((run / "tb").rglob("events.out.tfevents*"))
     assert cli.main(["train", "grasp", "--resume", str(run), "--timesteps", "20", "--quiet"]) == 0
     rows = read_metrics(run)
     assert rows[-1]["attempts"] == 20 and len(rows) == 2

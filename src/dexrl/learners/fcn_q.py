@@ -19,12 +19,14 @@ Written here: no maintained library has it. It follows the seed (and VPG, which 
   prioritised replay (priority |TD error|^α); ε-greedy with ε = 0.5 (the seed; optionally
   annealed), the random action a random wrist angle at a random pixel of an object (height
   above ``object_height``).
+- ``metrics.csv`` gets a row per 10 attempts, and TensorBoard (``tb/``) the same figures.
 - An **epoch** is ``epoch_attempts`` grasp attempts (100 by default): Table 2 reports the
   mean Huber loss and success rate per epoch.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import time
@@ -111,6 +113,27 @@ PRESETS: dict[str, Config] = {
     # (SGD at 1e-4 suits a pre-trained DenseNet, not random weights)
     "cpu": Config(trunk="small", optimizer="adam", learning_rate=1e-3),
 }
+
+
+class _Gripper(argparse.Action):
+    def __call__(self, parser, namespace, value, option_string=None):
+        namespace.hand = value
+
+
+class _Scenario(argparse.Action):
+    def __call__(self, parser, namespace, value, option_string=None):
+        namespace.sets = [*(getattr(namespace, "sets", None) or []), f"learner.scenario={value}"]
+
+
+def add_train_args(p: argparse.ArgumentParser) -> None:
+    """``dexrl train grasp`` options of this learner: ``--gripper`` (the same as ``--hand``)
+    and ``--scenario`` (the training scenario, ``learner.scenario``)."""
+    from dexrl.models.grasp_scene import GRIPPERS, SCENARIOS
+
+    p.add_argument("--gripper", choices=list(GRIPPERS), action=_Gripper, default=None,
+                   help="three-finger | two-finger (sets --hand)")  # fmt: skip
+    p.add_argument("--scenario", choices=list(SCENARIOS), action=_Scenario, default=None,
+                   help="training scenario (default clutter; sets learner.scenario)")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------- network
@@ -409,6 +432,9 @@ def train(run, args) -> int:
     print(f"dexrl: training grasp ({run.hand}, scenario {cfg.scenario}, trunk {cfg.trunk}) "
           f"with FCN Q-learning → {run.dir}" + (f" (resumed at {attempts} attempts)" if attempts else ""),
           flush=True)  # fmt: skip
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(run.dir / "tb"), purge_step=attempts + 1 if attempts else None)
     t0, t_prev = time.time(), float(metrics.rows[-1].get("time_s") or 0) if metrics.rows else 0.0
     window: list[tuple[float, float, float]] = []  # (success, loss, explored)
     q_now = actor.q_maps(obs)
@@ -458,6 +484,9 @@ def train(run, args) -> int:
                     if len(greedy_rows):
                         row["greedy_success_rate"] = float(greedy_rows[:, 0].mean())
                     metrics.log(row)
+                    for k, v in row.items():  # the same figures in TensorBoard
+                        if k != "attempts":
+                            writer.add_scalar(f"grasp/{k}", v, attempts)
                     window = []
                     if not args.quiet:
                         print(f"dexrl: {attempts} attempts | success {row['success_rate']:.2f} "
@@ -468,6 +497,7 @@ def train(run, args) -> int:
             interrupted = True
         finally:
             save(run, learner, attempts, periodic=False)
+            writer.close()
             env.close()
     print(f"dexrl: {'interrupted; ' if interrupted else ''}saved {attempts} attempts to "
           f"{run.checkpoint_path()}", flush=True)  # fmt: skip
