@@ -88,17 +88,14 @@ def main() -> int:
                   f"({n / dt:.0f} steps/s) → {runs[variant][-1]}", flush=True)  # fmt: skip
     t = time.time()
     cfg = ev.EvalConfig(episodes=a.episodes)
-    first = next(iter(runs.values()))[0]
-    results = pen_spin_cli.evaluate_rows([first], cfg)
-    results.pop(next(k for k in results if k.startswith("PPO")))
+    opened = {variant: [Run.open(p) for p in paths] for variant, paths in runs.items()}
+    results = pen_spin_cli.evaluate_baselines(next(iter(opened.values()))[0], cfg)
     modes = [True, False] if a.stochastic else [True]
     for deterministic in modes:
-        for variant, paths in runs.items():
-            per_run = [next(v for k, v in pen_spin_cli.evaluate_rows([p], cfg, deterministic,
-                                                                     baselines=()).items())
-                       for p in paths]  # fmt: skip
+        for variant, vruns in opened.items():
+            per_run = [pen_spin_cli.evaluate_run(r, cfg, deterministic) for r in vruns]
             name = pen_spin_cli.ROW_NAMES[variant] + ("" if deterministic else ", sampled actions")
-            name += f" ({len(paths)} training seeds)"
+            name += f" ({len(vruns)} training seeds)"
             results[name] = {k: (float(np.mean([r[k][0] for r in per_run])),
                                  float(np.std([r[k][0] for r in per_run])))
                              for k in ev.METRICS}  # fmt: skip

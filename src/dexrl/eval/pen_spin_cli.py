@@ -41,26 +41,35 @@ def row_name(run) -> str:
     return ROW_NAMES[variant_of(run.cfg.task)]
 
 
+def evaluate_baselines(run, cfg: ev.EvalConfig, threads: int = 1,
+                       baselines=ev.BASELINES) -> dict:  # fmt: skip
+    """The baseline rows on ``run``'s hand and task settings, with full reward and touch on."""
+    base_cfg = replace(run.cfg.task, touch=True, sparse=False)
+    return {name: ev.evaluate(lambda n: make_env(run, n, threads=threads, task_cfg=base_cfg),
+                              lambda env, seed, name=name: ev.baseline(name, env, seed), cfg)
+            for name in baselines}  # fmt: skip
+
+
+def evaluate_run(run, cfg: ev.EvalConfig, deterministic: bool = True, threads: int = 1) -> dict:
+    """The protocol metrics of ``run``'s PPO policy (mean actions unless ``deterministic`` is
+    False)."""
+    from dexrl.learners import sb3_ppo
+
+    actor = sb3_ppo.load_actor(run, deterministic=deterministic)
+    return ev.evaluate(lambda n: make_env(run, n, threads=threads), lambda env, seed: actor, cfg)
+
+
 def evaluate_rows(targets: list[str], cfg: ev.EvalConfig, deterministic: bool = True,
                   threads: int = 1, baselines=ev.BASELINES) -> dict:  # fmt: skip
     """The baseline rows (on the first run's hand and task, full reward, touch on), then one
     PPO row per run or shipped policy."""
-    from dexrl.learners import sb3_ppo
-
     runs = [open_target(t)[0] for t in targets]
-    base_cfg = replace(runs[0].cfg.task, touch=True, sparse=False)
-    results = {}
-    for name in baselines:
-        results[name] = ev.evaluate(
-            lambda n: make_env(runs[0], n, threads=threads, task_cfg=base_cfg),
-            lambda env, seed, name=name: ev.baseline(name, env, seed), cfg)  # fmt: skip
+    results = evaluate_baselines(runs[0], cfg, threads, baselines)
     for run in runs:
-        actor = sb3_ppo.load_actor(run, deterministic=deterministic)
         name = row_name(run) + ("" if deterministic else ", sampled actions")
         while name in results:
             name += "'"
-        results[name] = ev.evaluate(lambda n, run=run: make_env(run, n, threads=threads),
-                                    lambda env, seed, actor=actor: actor, cfg)  # fmt: skip
+        results[name] = evaluate_run(run, cfg, deterministic, threads)
     return results
 
 
