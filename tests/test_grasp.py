@@ -97,10 +97,6 @@ def test_scenarios_and_grippers_are_checked():
     with pytest.raises(ValueError, match="camera_fovy"):
         gs.GraspSceneConfig(camera_fovy=-1.0)
     assert len(gs.scenario_objects("clutter")) == 10
-    cfg = gs.GraspSceneConfig()
-    # the large sphere is wider than the 2F-85 opens, narrower than the three-finger hand
-    assert 2 * cfg.large_sphere_radius > gs.GRIPPERS["two-finger"].opening
-    assert 2 * cfg.large_sphere_radius < gs.GRIPPERS["three-finger"].opening
 
 
 def _place(env, k: int, xy, kind: str) -> np.ndarray:
@@ -132,6 +128,20 @@ def test_a_centred_grasp_lifts_a_cube_and_ends_the_episode(gripper):
     assert info["object"] == "cube" and info["grasp_point"][2] == pytest.approx(0.05, abs=0.004)
     # the grasped cube was taken out: the height map is flat again
     assert obs["depth"].max() < 0.005
+    env.close()
+
+
+@needs_menagerie
+@pytest.mark.parametrize("gripper, lifted", [("three-finger", True), ("two-finger", False)])
+def test_the_large_sphere_is_too_wide_for_the_parallel_gripper(gripper, lifted):
+    """The 100 mm sphere: the three-finger hand lifts it from above its centre, the 85 mm
+    2F-85 cannot close on it."""
+    from dexrl.envs.grasp import GraspEnv
+
+    env = GraspEnv(gripper, "large-sphere")
+    row, col = _place(env, 0, (0.45, -0.02), "large-sphere")
+    _, reward, _, _, info = env.step((2, row, col))
+    assert info["success"] is lifted and reward == float(lifted), info
     env.close()
 
 

@@ -80,9 +80,9 @@ def yaw_of(rotation: int) -> float:
 
 
 class GraspEnv(gym.Env):
-    """See the module doc; ``hand`` is another name for ``gripper``. ``info``: ``success``, ``objects_left``, ``grasp_point`` (world,
-    m), ``reason`` (the primitive's outcome), ``object`` (kind grasped or touched, "" if none),
-    ``attempts``."""
+    """See the module doc; ``hand`` is another name for ``gripper``. ``info``: ``success``,
+    ``objects_left``, ``grasp_point`` (world, m), ``reason`` (the primitive's outcome),
+    ``object`` (kind grasped or touched, "" if none), ``fingers``, ``attempts``."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
@@ -122,11 +122,9 @@ class GraspEnv(gym.Env):
 
     # ---------------------------------------------------------------------------- helpers
     def _in_workspace(self) -> np.ndarray:
-        """[K] bool: object k lies on the table inside the workspace."""
+        """[K] bool: object k lies on the table over the height map's grid."""
         p = self.data.xpos[self.primitive.obj_body]
-        half = self.grid.size * self.grid.resolution / 2
-        cx, cy = self.cfg.scene.workspace_center
-        return (np.abs(p[:, 0] - cx) < half) & (np.abs(p[:, 1] - cy) < half) & (p[:, 2] > -0.05)
+        return self.grid.inside(*self.grid.cell_of(p[:, 0], p[:, 1])) & (p[:, 2] > -0.05)
 
     def _tidy(self) -> None:
         """Park the objects that left the workspace; update ``present``."""
@@ -146,8 +144,7 @@ class GraspEnv(gym.Env):
     def grasp_point(self, row: int, col: int) -> np.ndarray:
         """World point (x, y, height-map z) of height-map cell (row, col)."""
         x, y = self.grid.world_of(row, col)
-        z = float(self._obs["depth"][row, col]) if self._obs is not None else 0.0
-        return np.array([float(x), float(y), z])
+        return np.array([float(x), float(y), float(self._obs["depth"][row, col])])
 
     # ---------------------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -164,8 +161,7 @@ class GraspEnv(gym.Env):
         half = self.grid.size * self.grid.resolution / 2 - self.cfg.drop_margin
         cx, cy = self.cfg.scene.workspace_center
         self.present[:] = False
-        geoms = [m.geom(f"obj{k}_geom").id for k in range(n)]
-        m.geom_rgba[geoms, :3] = PALETTE[rng.integers(len(PALETTE), size=n)]
+        m.geom_rgba[list(self.primitive.obj_geom), :3] = PALETTE[rng.integers(len(PALETTE), size=n)]
         for i, k in enumerate(chosen):
             q = rng.normal(size=4)
             a = self.primitive.obj_qadr[k]

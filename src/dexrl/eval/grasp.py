@@ -48,23 +48,16 @@ def random_policy(threshold: float = 0.01, seed: int = 0) -> Policy:
 
 
 def run_trials(env, policy: Policy, trials: int, seed: int) -> dict[str, float]:
-    """``trials`` attempts of ``policy`` in ``env`` → success rate, attempts, successes,
-    scenes, and the success rate per object kind grasped or touched."""
+    """``trials`` attempts of ``policy`` in ``env`` → success rate, successes and scenes."""
     obs, _ = env.reset(seed=seed)
     scenes, wins = 1, 0
-    per_kind: dict[str, list[float]] = {}
     for i in range(trials):
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
         wins += int(reward > 0)
-        if info["object"]:
-            per_kind.setdefault(info["object"], []).append(float(reward))
         if (terminated or truncated) and i + 1 < trials:
             obs, _ = env.reset(seed=seed + scenes)
             scenes += 1
-    out = {"success": wins / trials, "attempts": float(trials), "successes": float(wins),
-           "scenes": float(scenes)}  # fmt: skip
-    out.update({f"success_{k}": float(np.mean(v)) for k, v in per_kind.items()})
-    return out
+    return {"success": wins / trials, "successes": float(wins), "scenes": float(scenes)}
 
 
 def evaluate(make_env: Callable[[str], object], policies: dict[str, Callable[[object], Policy]],

@@ -24,15 +24,25 @@ from dexrl.runtime import CheckpointError
 
 
 def _env(run, scenario: str):
-    from dexrl.envs.grasp import GraspEnv
+    from dexrl.learners import fcn_q
 
-    return GraspEnv(run.hand, scenario, run.cfg.task)
+    return fcn_q.make_env(run, scenario)
 
 
 def _actor(run):
     from dexrl.learners import fcn_q
 
     return fcn_q.load_actor(run)
+
+
+def _open(verb: str, targets: list[str]):
+    """[(run, output folder)] of run folders or shipped policies; None (after printing why)
+    when one cannot be opened."""
+    try:
+        return [open_target(t) for t in targets]
+    except CheckpointError as e:
+        print(f"dexrl {verb}: {e}", file=sys.stderr)
+        return None
 
 
 def row_name(run) -> str:
@@ -57,10 +67,8 @@ def eval_main(target: str, argv: list[str]) -> int:
         print(f"dexrl eval: --trials must be >= 1 and scenarios one of {', '.join(SCENARIOS)}"
               + (f" (got {', '.join(bad)})" if bad else ""), file=sys.stderr)  # fmt: skip
         return 2
-    try:
-        opened = [open_target(t) for t in [target, *a.rows]]
-    except CheckpointError as e:
-        print(f"dexrl eval: {e}", file=sys.stderr)
+    opened = _open("eval", [target, *a.rows])
+    if opened is None:
         return 2
     cfg = ev.EvalConfig(trials=a.trials, seed=a.seed)
     table: dict[str, dict[str, float]] = {}
@@ -109,10 +117,8 @@ def plot_main(targets: list[str], argv: list[str]) -> int:
     p.add_argument("--scenario", default="mixed", help="scene of the Q-map picture")
     p.add_argument("--seed", type=int, default=10_000)
     a = p.parse_args(argv)
-    try:
-        opened = [open_target(t) for t in targets]
-    except CheckpointError as e:
-        print(f"dexrl plot: {e}", file=sys.stderr)
+    opened = _open("plot", targets)
+    if opened is None:
         return 2
     out = Path(a.out) if a.out else opened[0][1] / "plots"
     out.mkdir(parents=True, exist_ok=True)
@@ -182,11 +188,10 @@ def play_main(target: str, argv: list[str]) -> int:
     p.add_argument("--video", nargs="?", const="", default=None, metavar="PATH",
                    help="write the side view after each attempt (MP4, else GIF)")  # fmt: skip
     a = p.parse_args(argv)
-    try:
-        run, out = open_target(target)
-    except CheckpointError as e:
-        print(f"dexrl play: {e}", file=sys.stderr)
+    opened = _open("play", [target])
+    if opened is None:
         return 2
+    run, out = opened[0]
     env = _env(run, a.scenario)
     policy = _actor(run).act if a.policy == "trained" else ev.random_policy(seed=a.seed)
     frames = []

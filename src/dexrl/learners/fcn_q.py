@@ -200,12 +200,9 @@ class GraspFCN(nn.Module):
         indices ``rotations`` [R] (default all 16); :meth:`q_at` takes one per sample."""
         b, s = height.shape[0], height.shape[-1]
         rot = torch.arange(NUM_ROTATIONS) if rotations is None else rotations
-        x = self._input(color, height)  # [B, 4, P, P]
         r = len(rot)
-        x = x.repeat_interleave(r, 0)
-        ang = (2 * math.pi / NUM_ROTATIONS) * rot.to(x.dtype).repeat(b)
-        q = self._rotated(x, ang)  # [B·R, 1, P, P]
-        return self._crop(q, s).reshape(b, r, s, s)
+        q = self.q_at(color.repeat_interleave(r, 0), height.repeat_interleave(r, 0), rot.repeat(b))
+        return q.reshape(b, r, s, s)
 
     def q_at(self, color, height, rotation: torch.Tensor) -> torch.Tensor:
         """Q-maps [B, S, S] of one rotation per sample (``rotation`` [B] long)."""
@@ -250,11 +247,6 @@ def make_net(cfg: Config) -> GraspFCN:
 
 
 # ---------------------------------------------------------------------------------- acting
-def object_cells(height: np.ndarray, threshold: float) -> np.ndarray:
-    """[M, 2] (row, col) of cells higher than ``threshold``."""
-    return np.argwhere(height > threshold)
-
-
 def greedy(q: torch.Tensor) -> tuple[int, int, int]:
     """(rotation, row, col) of the largest Q of maps [R, S, S]."""
     r, s, _ = q.shape
@@ -266,7 +258,7 @@ def random_object_action(height: np.ndarray, rng: np.random.Generator,
                          threshold: float) -> tuple[int, int, int]:  # fmt: skip
     """A random wrist angle at a random object cell (any cell if none is an object's): the
     random-grasp baseline and the ε of ε-greedy."""
-    cells = object_cells(height, threshold)
+    cells = np.argwhere(height > threshold)
     if len(cells) == 0:
         row, col = rng.integers(height.shape[0]), rng.integers(height.shape[1])
     else:
@@ -279,6 +271,7 @@ class Actor:
 
     def __init__(self, net: GraspFCN) -> None:
         self.net = net.eval()
+        self.checkpoint_info: dict[str, int] = {}
 
     @torch.no_grad()
     def q_maps(self, obs: dict[str, np.ndarray]) -> torch.Tensor:
@@ -345,7 +338,6 @@ class Learner:
         y = reward.clone()
         if self.cfg.gamma == 0 or not bool(live.any()):
             return y
-        self.net.eval()
         qn = q_next_online if q_next_online is not None else self.net(color2, height2)
         best = [greedy(q) for q in qn]
         rot = torch.tensor([b[0] for b in best])
@@ -447,12 +439,15 @@ def train(run, args) -> int:
                           if explore else greedy(q_now))  # fmt: skip
                 nobs, reward, terminated, truncated, info = env.step(action)
                 attempts += 1
-                q_next = actor.q_maps(nobs)
+                # Q(s′) of the online network: the target's argmax, and the next greedy action
+                # (no bootstrap past a terminal step, and a new scene follows it)
+                q_next = None if terminated else actor.q_maps(nobs)
                 replay.add(obs, action, reward, nobs, terminated)
                 # the attempt itself, then replayed ones
                 c1, h1 = _batch([obs])
                 c2, h2 = _batch([nobs])
-                y = learner.targets(c2, h2, [reward], [terminated], q_next[None])
+                y = learner.targets(c2, h2, [reward], [terminated],
+                                    None if q_next is None else q_next[None])  # fmt: skip
                 idx = [(replay.i - 1) % replay.cap]
                 acts, ys = [action], [y]
                 if cfg.replay_batch and replay.n > 1:
@@ -505,10 +500,14 @@ def train(run, args) -> int:
 
 
 def load_actor(run, env=None, checkpoint=None) -> Actor:
-    """The greedy policy of a run's checkpoint (default ``latest``)."""
+    """The greedy policy of a run's checkpoint (default ``latest``); its
+    ``checkpoint_info`` says how many attempts it was trained on."""
+    ck = run.load_checkpoint(checkpoint)
     net = make_net(run.cfg.learner)
-    net.load_state_dict(run.load_checkpoint(checkpoint)["net"])
-    return Actor(net)
+    net.load_state_dict(ck["net"])
+    actor = Actor(net)
+    actor.checkpoint_info = {"attempts": int(ck.get("attempts", 0))}
+    return actor
 
 
 def export_main(run, out_dir, argv: list[str]) -> int:

@@ -51,7 +51,6 @@ def park_pos(i: int) -> tuple[float, float, float]:
 class Gripper:
     """How to drive one gripper and read its fingers."""
 
-    name: str
     model: str
     """Menagerie folder."""
     pinch: tuple[float, float, float]
@@ -72,8 +71,6 @@ class Gripper:
     """The finger that opposes the others (a grasp needs it in contact)."""
     tips: dict[str, str]
     """Finger name → a site at its tip (for the finger distance)."""
-    opening: float
-    """Widest opening between the fingers (m), documented, not used by the physics."""
 
 
 def _dexee_ctrl(spread: float, j1: float, j2: float, j3: float) -> tuple[float, ...]:
@@ -85,7 +82,6 @@ def _dexee_ctrl(spread: float, j1: float, j2: float, j3: float) -> tuple[float, 
 
 GRIPPERS: dict[str, Gripper] = {
     "three-finger": Gripper(
-        name="three-finger",
         model="shadow_dexee",
         pinch=(0.0, 0.0, 0.34),
         min_height=0.015,
@@ -102,10 +98,8 @@ GRIPPERS: dict[str, Gripper] = {
         },  # fmt: skip
         opposing="F3",
         tips={"F1": "F1/fingertip_site", "F2": "F2/fingertip_site", "F3": "F0/fingertip_site"},
-        opening=0.157,
     ),
     "two-finger": Gripper(
-        name="two-finger",
         model="robotiq_2f85",
         pinch=(0.0, 0.0, 0.145),
         min_height=0.015,
@@ -119,7 +113,6 @@ GRIPPERS: dict[str, Gripper] = {
         },  # fmt: skip
         opposing="right",
         tips={"left": "left_pad", "right": "right_pad"},
-        opening=0.085,
     ),
 }
 """``--gripper`` → :class:`Gripper`."""
@@ -131,8 +124,6 @@ class GraspSceneConfig:
 
     workspace_center: tuple[float, float] = (0.45, 0.0)
     """Centre of the workspace on the table (m), in front of the arm's base at the origin."""
-    workspace_size: float = 0.448
-    """Side of the square workspace (m): 224 px × 2 mm."""
     camera_height: float = 0.9
     """Height (m) of the top-down camera above the workspace centre."""
     camera_fovy: float = 40.0
@@ -156,7 +147,7 @@ class GraspSceneConfig:
     """Physics step (s)."""
 
     def __post_init__(self) -> None:
-        for name in ("workspace_size", "camera_height", "camera_fovy", "small_sphere_radius",
+        for name in ("camera_height", "camera_fovy", "small_sphere_radius",
                      "large_sphere_radius", "cone_radius", "cone_height", "cube_half",
                      "friction", "timestep"):  # fmt: skip
             v = getattr(self, name)

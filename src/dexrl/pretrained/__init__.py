@@ -277,8 +277,7 @@ class _GraspActor:
         self.task_config = task_cfg
         self.actor = fcn_q.load_actor(run, None, checkpoint)
         self.size = int(task_cfg.heightmap_size)
-        ck = run.load_checkpoint(checkpoint)
-        self.checkpoint_info = {"attempts": int(ck.get("attempts", 0))}
+        self.checkpoint_info = self.actor.checkpoint_info
         self.num_actions = 3
         self.obs_groups = ["color", "depth"]
         self.obs_dims = {"color": self.size * self.size * 3, "depth": self.size * self.size}

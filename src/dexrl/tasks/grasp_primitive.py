@@ -80,10 +80,11 @@ class Outcome:
 
     success: bool
     object: int
-    """Index of the object grasped (or closest to the grasp point when none), −1 if none."""
+    """Index of the object grasped (or touched by the most fingers), −1 if none was touched."""
     reason: str
     """"success", "ik" (unreachable), "empty" (nothing between the fingers), "no-grasp"
-    (touched but not held by an opposing pair), "dropped" (held but not lifted)."""
+    (touched, but not by an opposing pair with its tips close enough), "dropped" (held by an
+    opposing pair, but not lifted)."""
     fingers: tuple[str, ...] = ()
     """Fingers touching the object after the lift."""
 
@@ -152,27 +153,20 @@ class GraspPrimitive:
                                  ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2",
                                   "wrist_3")])  # fmt: skip
         self.grip_act = np.array([i for i in range(m.nu) if i not in set(self.arm_act)])
-        self.pinch = m.site(PINCH_SITE).id
         self.obj_body = np.array([m.body(f"obj{i}").id for i in range(num_objects)])
         self.obj_qadr = np.array([m.joint(f"obj{i}_free").qposadr[0] for i in range(num_objects)])
         self.obj_geom = {m.geom(f"obj{i}_geom").id: i for i in range(num_objects)}
-        # finger → geom ids of its subtree
-        self.finger_geoms: dict[str, set[int]] = {}
-        for finger, roots in self.gripper.fingers.items():
-            rids = [m.body(f"gripper/{r}").id for r in roots]
-            bodies = {b for b in range(m.nbody) if any(self._under(b, r) for r in rids)}
-            self.finger_geoms[finger] = {g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies}
+        # finger → the geoms of its roots' subtrees
+        from mink import get_subtree_geom_ids
+
+        self.finger_geoms = {
+            finger: {g for r in roots for g in get_subtree_geom_ids(m, m.body(f"gripper/{r}").id)}
+            for finger, roots in self.gripper.fingers.items()
+        }
         self.tips = {f: self._site_or_body(f"gripper/{name}") for f, name in
                      self.gripper.tips.items()}  # fmt: skip
         self.home = home_qpos()
         self.ready = np.array(READY_QPOS)
-
-    def _under(self, body: int, root: int) -> bool:
-        while body > 0:
-            if body == root:
-                return True
-            body = self.model.body_parentid[body]
-        return False
 
     def _site_or_body(self, name: str):
         try:
@@ -201,10 +195,10 @@ class GraspPrimitive:
     def set_gripper(self, data, closed: bool) -> None:
         data.ctrl[self.grip_act] = self.gripper.close_ctrl if closed else self.gripper.open_ctrl
 
-    def go_home(self, data, seconds: float | None = None) -> None:
+    def go_home(self, data) -> None:
         """Open the gripper and move the arm to :func:`home_qpos`."""
         self.set_gripper(data, closed=False)
-        self._move(data, self.home, self.cfg.move_time if seconds is None else seconds)
+        self._move(data, self.home, self.cfg.move_time)
 
     def reset_arm(self, data) -> None:
         """Put the arm at home with the gripper open, at rest (no simulation)."""
@@ -247,29 +241,28 @@ class GraspPrimitive:
         self.set_gripper(data, closed=True)
         self._run(data, cfg.close_time)
         self._move(data, q_lift, cfg.move_time)
-        touch = self.touching(data)
-        obj_z = data.xpos[self.obj_body, 2]
-        outcome = None
-        for obj, fingers in sorted(touch.items(), key=lambda kv: -len(kv[1])):
-            others = fingers - {self.gripper.opposing}
-            if self.gripper.opposing not in fingers or not others:
-                continue
-            tips = [self._tip_pos(data, f) for f in fingers]
-            spread = max(np.linalg.norm(a - b) for a in tips for b in tips)
-            lifted = obj_z[obj] - start_z[obj] >= cfg.lift_check
-            if spread <= cfg.finger_distance and lifted:
-                outcome = Outcome(True, obj, "success", tuple(sorted(fingers)))
-                break
-            outcome = Outcome(False, obj, "dropped", tuple(sorted(fingers)))
-        if outcome is None:
-            pinch = data.site_xpos[self.pinch]
-            near = int(np.argmin(np.linalg.norm(data.xpos[self.obj_body] - pinch, axis=1)))
-            outcome = Outcome(False, near if touch else -1, "no-grasp" if touch else "empty",
-                              tuple(sorted(touch.get(near, ()))))  # fmt: skip
+        outcome = self.judge(data, start_z)
         if outcome.success:
             self.park(data, outcome.object)
         self.go_home(data)
         return outcome
+
+    def judge(self, data, start_z: np.ndarray) -> Outcome:
+        """The outcome after the lift (the module doc's rule), for the object touched by the
+        most fingers; ``start_z`` [K] is every object's height before the attempt."""
+        touch = self.touching(data)
+        if not touch:
+            return Outcome(False, -1, "empty")
+        obj, fingers = max(touch.items(), key=lambda kv: len(kv[1]))
+        named = tuple(sorted(fingers))
+        if self.gripper.opposing not in fingers or len(fingers) < 2:
+            return Outcome(False, obj, "no-grasp", named)
+        tips = [self._tip_pos(data, f) for f in fingers]
+        if max(np.linalg.norm(a - b) for a in tips for b in tips) > self.cfg.finger_distance:
+            return Outcome(False, obj, "no-grasp", named)
+        if data.xpos[self.obj_body[obj], 2] - start_z[obj] < self.cfg.lift_check:
+            return Outcome(False, obj, "dropped", named)
+        return Outcome(True, obj, "success", named)
 
     def park(self, data, obj: int) -> None:
         """Move object ``obj`` to its parking spot below the table (out of the scene)."""

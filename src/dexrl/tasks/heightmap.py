@@ -46,10 +46,6 @@ class Camera:
         return Camera(width, height, f, f, width / 2, height / 2,
                       data.cam_xpos[cam.id].copy(), data.cam_xmat[cam.id].reshape(3, 3).copy())  # fmt: skip
 
-    def intrinsics(self) -> np.ndarray:
-        """The 3 × 3 intrinsic matrix K (image rows down, columns right)."""
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
-
 
 def depth_to_points(depth: torch.Tensor, cam: Camera) -> torch.Tensor:
     """depth [H, W] (m along the optical axis, MuJoCo's depth rendering) → world points
@@ -79,10 +75,19 @@ class Grid:
         return Grid(center[0] - half, center[1] + half, size, resolution)
 
     def cell_of(self, x, y):
-        """(row, col) of world (x, y) (floats or arrays; may fall outside the grid)."""
+        """(row, col) of world (x, y): floats or numpy arrays → int64 arrays, torch tensors →
+        long tensors (they may fall outside the grid; see :meth:`inside`)."""
+        if isinstance(x, torch.Tensor):
+            col = torch.floor((x - self.x_min) / self.resolution).long()
+            row = torch.floor((self.y_max - y) / self.resolution).long()
+            return row, col
         col = np.floor((np.asarray(x) - self.x_min) / self.resolution).astype(np.int64)
         row = np.floor((self.y_max - np.asarray(y)) / self.resolution).astype(np.int64)
         return row, col
+
+    def inside(self, row, col):
+        """Whether cells (row, col) lie on the grid (element-wise)."""
+        return (row >= 0) & (row < self.size) & (col >= 0) & (col < self.size)
 
     def world_of(self, row, col) -> tuple[np.ndarray, np.ndarray]:
         """World (x, y) of the centre of cell (row, col)."""
@@ -97,18 +102,17 @@ def heightmap(points: torch.Tensor, colors: torch.Tensor, grid: Grid,
     (height [S, S] float32, m above ``table_z``, 0 where no point fell; colour [S, S, 3] uint8
     of each cell's highest point)."""
     s = grid.size
-    col = torch.floor((points[:, 0] - grid.x_min) / grid.resolution).long()
-    row = torch.floor((grid.y_max - points[:, 1]) / grid.resolution).long()
+    row, col = grid.cell_of(points[:, 0], points[:, 1])
     z = (points[:, 2] - table_z).float()
-    keep = (row >= 0) & (row < s) & (col >= 0) & (col < s) & torch.isfinite(z)
+    keep = grid.inside(row, col) & torch.isfinite(z)
     row, col, z, colors = row[keep], col[keep], z[keep].clamp(min=0.0), colors[keep]
     cell = row * s + col
     height = torch.zeros(s * s, dtype=torch.float32)
     height = height.scatter_reduce(0, cell, z, reduce="amax", include_self=True)
     top = z >= height[cell] - 1e-6
     color = torch.zeros(s * s, 3, dtype=torch.uint8)
-    # a cell no point reached stays black at height 0 (the grasping camera, ~1.5 mm per px on
-    # the table, leaves none)
+    # a cell no point reached (beside a tall object, hidden from the perspective camera)
+    # stays black at height 0
     color[cell[top]] = colors[top]
     return height.reshape(s, s), color.reshape(s, s, 3)
 
