@@ -7,13 +7,20 @@ The paper trains ≥ 200k steps with n_steps 8192 (``--preset paper``). This CPU
 defaults to ``--preset cpu`` (``dexrl.learners.sb3_ppo.PRESETS`` and
 ``dexrl.tasks.pen_spin.PRESETS``: trial PS7's recipe, 8 worlds × 256 steps per update,
 exploration std 0.1, VecNormalize, the task's 0.5 Hz clock, twist progress weighted 50) and a
-fixed budget per run (``--timesteps``, default 1.5 M steps: about an hour of one thread).
+fixed budget per run (``--timesteps``, default 1 M steps: about 65 minutes of one free thread;
+trials PS7 and PS10 first succeeded at 560–630 k steps).
 Rows: the scripted phase-timed gait, the searched open-loop gait (a reference), the random
 policy, then PPO (full), PPO (sparse reward) and PPO (no touch), each trained with every
 ``--train-seeds`` seed. Every run is evaluated with the same protocol (3 evaluation seeds ×
 ``--episodes`` episodes, deterministic = mean actions); a PPO row is the mean ± std over its
 training seeds of the runs' protocol means. ``--stochastic`` adds the PPO rows again with
 sampled actions. See docs/tasks/pen-spin.md "Evaluation".
+
+The bench spans sittings: run ``ROOT/pen-spin/<variant>-s<seed>`` is trained to the budget,
+resumed from its checkpoint when it exists and is short of it, and skipped when it has it, so
+that the same command, interrupted (Ctrl-C or ``kill -TERM`` saves a checkpoint) and run again,
+goes on where it stopped. ``--train-only`` trains without evaluating (one process per core:
+give each its own ``--variants`` / ``--train-seeds``).
 
     python bench/learn_pen_spin.py --train-seeds 0 --variants full --timesteps 600000
 """
@@ -37,7 +44,7 @@ TASK = "pen-spin"
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--timesteps", type=int, default=None, help="per run (default: the preset's)")
+    p.add_argument("--timesteps", type=int, default=1_000_000, help="per run (default: 1 M)")
     p.add_argument("--preset", choices=sorted(sb3_ppo.PRESETS), default="cpu")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="overrides")
     p.add_argument("--hand", default=None, help="default: the task's (shadow_hand if present)")
@@ -45,6 +52,7 @@ def main() -> int:
     p.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--root", default="runs/bench_pen_spin")
     p.add_argument("--variants", nargs="+", default=list(sb3_ppo.VARIANTS))
+    p.add_argument("--train-only", action="store_true", help="train (or resume), do not evaluate")
     p.add_argument("--stochastic", action="store_true", help="also rows with sampled actions")
     p.add_argument(
         "--baselines-only",
@@ -71,21 +79,33 @@ def main() -> int:
     runs: dict[str, list[str]] = {}
     t0 = time.time()
     sets = [x for kv in a.set for x in ("--set", kv)]
-    steps = ["--timesteps", str(a.timesteps)] if a.timesteps else []
     for variant in a.variants:
         for seed in a.train_seeds:
             t = time.time()
-            name = f"{stamp}-{variant}-s{seed}"
-            rc = cli.main(["train", TASK, "--variant", variant, *steps, "--seed", str(seed),
-                           "--preset", a.preset, "--hand", a.hand, *sets, "--threads", "1",
-                           "--run-dir", a.root, "--name", name, "--quiet"])  # fmt: skip
+            path = Path(a.root) / TASK / f"{variant}-s{seed}"
+            done = 0
+            if (path / "checkpoints" / "latest.pt").is_file():
+                done = sb3_ppo.load_model(Run.open(path))[0].num_timesteps
+            runs.setdefault(variant, []).append(str(path))
+            if done >= a.timesteps:
+                print(f"{variant} seed {seed}: {done:,} steps already → {path}", flush=True)
+                continue
+            where = (["--resume", str(path)] if done else
+                     ["--variant", variant, "--seed", str(seed), "--preset", a.preset,
+                      "--hand", a.hand, *sets, "--run-dir", a.root, "--name", path.name])  # fmt: skip
+            rc = cli.main(["train", TASK, *where, "--timesteps", str(a.timesteps),
+                           "--threads", "1", "--quiet"])  # fmt: skip
             if rc != 0:
                 return rc
-            runs.setdefault(variant, []).append(str(Path(a.root) / TASK / name))
-            n = sb3_ppo.load_model(Run.open(runs[variant][-1]))[0].num_timesteps
+            n = sb3_ppo.load_model(Run.open(path))[0].num_timesteps
             dt = time.time() - t
-            print(f"trained {variant} seed {seed}: {n:,} steps in {dt:.0f} s "
-                  f"({n / dt:.0f} steps/s) → {runs[variant][-1]}", flush=True)  # fmt: skip
+            print(f"trained {variant} seed {seed}: {done:,} → {n:,} steps in {dt:.0f} s "
+                  f"({(n - done) / dt:.0f} steps/s) → {path}", flush=True)  # fmt: skip
+            if n < a.timesteps:
+                print("interrupted: run the same command again to go on", flush=True)
+                return 1
+    if a.train_only:
+        return 0
     t = time.time()
     cfg = ev.EvalConfig(episodes=a.episodes)
     opened = {variant: [Run.open(p) for p in paths] for variant, paths in runs.items()}

@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -191,3 +192,18 @@ def test_target_curriculum_draws_near_targets_and_widens():
     t.target_max_angle = math.pi  # the protocol: uniform on SO(3)
     ang = rotations.quat_angle(t.sample_targets(cur, g), cur)
     assert ang.mean().item() == pytest.approx(math.pi / 2 + 2 / math.pi, abs=0.25)
+
+
+def test_keep_easy_target_sampling_keeps_near_targets_while_widening():
+    cfg = ReorientConfig(target_max_angle=2.0, curriculum_step=0.1)
+    env = ReorientVecEnv(256, "svh-like", cfg, nthread=1)
+    easy = ReorientVecEnv(256, "svh-like", replace(cfg, target_sampling="keep-easy"), nthread=1)
+    g = torch.Generator().manual_seed(1)
+    cur = rotations.random_quat(256, g, dtype=torch.float32)
+    upper = rotations.quat_angle(env.task.sample_targets(cur, g), cur)
+    kept = rotations.quat_angle(easy.task.sample_targets(cur, g), cur)
+    assert upper.min() >= 1.0 - 1e-4  # upper half: [θ_max/2, θ_max]
+    assert kept.min() >= 0.45 - 1e-4 and kept.max() <= 2.0 + 1e-4
+    assert 0.2 < (kept < 1.0).float().mean() < 0.5  # (1.0 − 0.45) / (2.0 − 0.45) ≈ 0.35
+    with pytest.raises(ValueError, match="target_sampling"):
+        ReorientConfig(target_sampling="hard-first")

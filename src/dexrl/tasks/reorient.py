@@ -199,7 +199,8 @@ class ReorientTask:
         if self.target_max_angle >= math.pi:
             return random_quat(n, generator, dtype=torch.float32, device=dev)
         hi = self.target_max_angle
-        lo = min(hi, max(self.cfg.success_tolerance + 0.05, hi / 2))
+        easiest = self.cfg.success_tolerance + 0.05
+        lo = min(hi, easiest if self.cfg.target_sampling == "keep-easy" else max(easiest, hi / 2))
         angle = lo + (hi - lo) * torch.rand(n, generator=generator, device=dev)
         axis = torch.randn((n, 3), generator=generator, device=dev)
         axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)

@@ -12,6 +12,7 @@ from dexrl.models.hands import PALM, HandSpec
 from dexrl.models.scenes import ReorientSceneConfig
 
 REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")
+TARGET_SAMPLING = ("upper-half", "keep-easy")
 
 
 def _default_weights() -> dict[str, float]:
@@ -67,6 +68,10 @@ class ReorientConfig:
     """Added to target_max_angle after each training iteration in which more than
     curriculum_threshold of the targets were reached (0: no curriculum)."""
     curriculum_threshold: float = 0.4
+    target_sampling: str = "upper-half"
+    """How a target's angle θ is drawn below target_max_angle θ_max: "upper-half" U(max(tol +
+    0.05, θ_max/2), θ_max), so that the targets get harder as the curriculum widens; "keep-easy"
+    U(tol + 0.05, θ_max), so that easy targets stay in the mix while it widens."""
     target_position: tuple[float, float, float] | None = None
     """Override of the DoA rule, in the palm frame (m)."""
     scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
@@ -82,6 +87,10 @@ class ReorientConfig:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.target_max_angle <= math.pi:
             raise ValueError(f"target_max_angle must be in (0, π], got {self.target_max_angle}")
+        if self.target_sampling not in TARGET_SAMPLING:
+            raise ValueError(
+                f"target_sampling must be one of {TARGET_SAMPLING}, got {self.target_sampling!r}"
+            )
         if self.reset_posture not in ("flat", "grasp"):
             raise ValueError(f"reset_posture must be 'flat' or 'grasp', got {self.reset_posture!r}")
         if self.action_mode not in ("absolute", "relative"):
