@@ -92,6 +92,21 @@ register(
 )
 register(
     TaskEntry(
+        name="hifun",
+        env_id="dexrl/HiFun-v0",
+        task="dexrl.envs.hifun:HiFunEnv",
+        config="dexrl.tasks.hifun:HiFunConfig",
+        presets="dexrl.tasks.hifun:PRESETS",
+        learner="rlpd",
+        evaluation="dexrl.eval.hifun_cli",
+        default_hand="sharpa_wave",
+        description="FR3 + Sharpa Wave functional manipulation: residual hand skills coordinated by RLPD (docs/tasks/hifun.md)",
+        batch=False,
+        hands="dexrl.envs.hifun:HANDS",
+    )
+)
+register(
+    TaskEntry(
         name="rotate-z",
         env_id="dexrl/RotateZ-v0",
         task="dexrl.tasks.rotate_z:RotateZTask",

@@ -17,8 +17,9 @@ LEARNERS = {
     "sb3-ppo": "dexrl.learners.sb3_ppo",
     "rsl-distill": "dexrl.learners.rsl_distill",
     "fcn-q": "dexrl.learners.fcn_q",
+    "rlpd": "dexrl.learners.rlpd",
 }
-"""Family name → module. Planned: ``rlpd`` (SAC / RLPD with a multi-head critic)."""
+"""Family name → module."""
 
 
 def get(name: str):

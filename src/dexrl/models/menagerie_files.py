@@ -102,6 +102,8 @@ ROBOTS: dict[str, str] = {
     "universal_robots_ur5e": "ur5e.xml",
     "shadow_dexee": "shadow_dexee.xml",
     "robotiq_2f85": "2f85.xml",
+    "franka_fr3": "fr3.xml",
+    "sharpa_wave": "right_hand.xml",
 }
 """The other Menagerie models dexrl uses (arms and grippers) → their XML in the model folder."""
 
