@@ -3,6 +3,8 @@ start and the RLPD learner's loop (the algorithm itself: tests/test_rlpd_core.py
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -197,3 +199,87 @@ def test_train_resume_eval_and_export_from_the_cli(tmp_path):
     assert cli.main(["export", str(run.dir)]) == 0
     assert (run.dir / "export" / "hifun_actor.pt").is_file()
     assert cli.main(["train", "hifun", "--hand", "shadow_hand", "--run-dir", root]) == 2
+
+
+@needs_menagerie
+def test_hand_skill_env_rewards_tracking_force_and_success():
+    """Kinesthetic replay (δθ = 0) does the nominal chuck; the reward is the seed's (a
+    tracking cost on the measured angles, the clipped force, the success bonus)."""
+    from dexrl.envs.hifun import HandSkillEnv
+    from dexrl.tasks import hifun as hf
+
+    env = HandSkillEnv("unscrew", skill_cfg=hf.SkillConfig(tighten=(1.0, 1.0)))
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == env.observation_space.shape and env.coord.skill_step == 0
+    rewards = []
+    for _ in range(env.skill_cfg.max_steps):
+        obs, r, term, trunc, info = env.step(np.zeros(22))
+        rewards.append(r)
+        if term or trunc:
+            break
+    assert term and info["success"]
+    assert rewards[-1] > env.skill_cfg.success_bonus - 1.0  # the bonus on the last step
+    assert info["force"] > 0 and info["track_error"] >= 0
+    with pytest.raises(ValueError, match="22 finite numbers"):
+        env.step(np.zeros(7))
+    env.close()
+
+
+@needs_menagerie
+def test_skill_stage_trains_and_a_coordination_run_uses_the_frozen_skill(tmp_path):
+    from dexrl import cli
+    from dexrl.learners import rlpd
+    from dexrl.runs.lifecycle import Run
+
+    root = str(tmp_path)
+    small = ["--set", "eval_episodes=1", "--set", "eval_every=1000", "--threads", "1",
+             "--run-dir", root, "--quiet"]  # fmt: skip
+    assert cli.main(["train", "hifun", "--task", "unscrew", "--stage", "skill", "--name", "s",
+                     "--timesteps", "5", "--set", "skill_demos=1",
+                     "--set", "skill_agent.hidden_dims=[32,32]", *small]) == 0  # fmt: skip
+    skill_run = tmp_path / "hifun" / "s"
+    assert Run.open(skill_run).load_checkpoint()["steps"] == 5
+    with pytest.raises(ValueError, match="skill run"):
+        rlpd.load_actor(Run.open(skill_run))
+    assert cli.main(["train", "hifun", "--task", "unscrew", "--name", "c", "--timesteps", "2",
+                     "--set", f"skill_run={skill_run}", "--set", "dmp_rollouts=1",
+                     "--set", "pretrain_steps=1", "--set", "agent.hidden_dims=[32,32]",
+                     *small]) == 0  # fmt: skip
+    run = Run.open(tmp_path / "hifun" / "c")
+    assert run.load_checkpoint()["skill"]["from"] == str(skill_run)
+    env = rlpd.make_env(run)
+    assert env.skill.__class__.__name__ == "ResidualSkill"
+    env.close()
+
+
+@needs_menagerie
+def test_flat_baseline_env_demonstrator_and_training(tmp_path):
+    """The flat env takes [Δx, 22 hand targets]; the flat demonstrator does the task in it;
+    a tiny flat run trains (one critic head) and evaluates beside the reference rows."""
+    from dexrl import cli
+    from dexrl.envs.hifun import FlatHiFunEnv
+    from dexrl.runs.lifecycle import Run
+    from dexrl.tasks import hifun as hf
+
+    env = FlatHiFunEnv("slot-retrieve")
+    assert env.action_space.shape == (28,)
+    demo = hf.FlatDemonstrator()
+    env.reset(seed=2)
+    for _ in range(env.cfg.max_steps):
+        _, r, term, trunc, info = env.step(demo(env))
+        if term or trunc:
+            break
+    assert term and info["success"] and math.isnan(info["activation_error"])
+    with pytest.raises(ValueError, match="28 finite numbers"):
+        env.step(np.zeros(7))
+    env.close()
+    root = str(tmp_path)
+    assert cli.main(["train", "hifun", "--task", "slot-retrieve", "--name", "f", "--seed", "1",
+                     "--set", "flat=true", "--set", "dmp_rollouts=1", "--set", "pretrain_steps=2",
+                     "--set", "eval_episodes=1", "--set", "agent.hidden_dims=[32,32]",
+                     "--timesteps", "3", "--threads", "1", "--run-dir", root, "--quiet"]) == 0  # fmt: skip
+    run = Run.open(tmp_path / "hifun" / "f")
+    assert run.load_checkpoint()["agent"]["act_dim"] == 28
+    assert cli.main(["eval", str(run.dir), "--trials", "1", "--perturb-trials", "0"]) == 0
+    table = (run.dir / "eval" / "hifun_table.md").read_text()
+    assert "flat RLPD" in table and "scripted demonstrator" in table

@@ -268,3 +268,130 @@ class HiFunEnv(gym.Env):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+class HandSkillEnv(gym.Env):
+    """The hand-skill level: the residual δθ of one task's skill, with the arm played by the
+    scripted demonstrator (docs/tasks/hifun.md "Hand skills").
+
+    ``reset`` places the grip site at the grip target (the demonstrator's approach, hand open)
+    and activates the skill; a step applies θ = θ_ref(k) + λ_res·δθ (action δθ ∈ [−1, 1]²²)
+    while the demonstrator does the arm's part of the task. Observation: the skill observation
+    (hand joint angles, fingertip touch, the part, the skill clock). Reward (the seed's):
+    −ω_track‖θ_cur − θ_ref(k)‖² on the *measured* angles + ω_force·Σ min(f_i, F_max,i) + the
+    success bonus on the step of success, which terminates."""
+
+    def __init__(self, task: str = "unscrew", cfg: hf.HiFunConfig | None = None,
+                 skill_cfg: hf.SkillConfig | None = None) -> None:  # fmt: skip
+        self.coord = HiFunEnv(task, cfg)
+        self.task, self.skill_cfg = task, skill_cfg or hf.SkillConfig()
+        self.ref = self.coord.ref
+        m = self.coord.model
+        self.lo, self.hi = m.actuator_ctrlrange[7:].T
+        self._delta = np.zeros(m.nu - 7)
+        self.coord.skill = self._theta
+        n = len(self.coord.skill_obs())
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (m.nu - 7,), np.float32)
+        self.steps = 0
+
+    def _theta(self, k: int, obs: np.ndarray) -> np.ndarray:
+        return np.clip(self.ref.at(k) + self.skill_cfg.residual_scale * self._delta,
+                       self.lo, self.hi)  # fmt: skip
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        c, sc = self.coord, self.skill_cfg
+        c.reset(seed=seed)
+        if self.task == "unscrew":
+            f = float(self.np_random.uniform(*sc.tighten))
+            c.model.dof_frictionloss[c.part_dadr] = c.part_friction * f
+        self._delta[:] = 0.0
+        for _ in range(c.cfg.max_steps - sc.max_steps):  # the approach, hand open
+            a = hf.demonstrator(c)
+            if a[6] > c.cfg.tau:
+                break
+            c.step(a)
+        self.steps = 0
+        return c.skill_obs(), {"success": c.success()}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self._delta.shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {len(self._delta)} finite numbers, got shape "
+                             f"{a.shape}")  # fmt: skip
+        c, sc = self.coord, self.skill_cfg
+        self._delta[:] = np.clip(a, -1.0, 1.0)
+        arm = hf.demonstrator(c)
+        arm[6] = 1.0
+        _, _, success, trunc, info = c.step(arm)
+        self.steps += 1
+        k = c.skill_step
+        theta = c.data.qpos[c.hand_qadr]
+        track = float(np.sum((theta - self.ref.at(k)) ** 2))
+        force = np.minimum(np.maximum(c.data.sensordata[c.touch_adr], 0.0), self.ref.force_max)
+        r = -sc.w_track * track + sc.w_force * float(force.sum()) + sc.success_bonus * success
+        truncated = not success and (trunc or self.steps >= sc.max_steps)
+        info = {**info, "track_error": track, "force": float(force.sum())}
+        return c.skill_obs(), r, success, truncated, info
+
+    def close(self) -> None:
+        self.coord.close()
+
+
+class FlatHiFunEnv(gym.Env):
+    """The flat baseline's env (HIL-SERL-like): one policy over the full arm and hand,
+    action ``[Δx ∈ [−1, 1]⁶, hand targets ∈ [−1, 1]²²]`` (each joint's range), no skill and
+    no α; the same scene, observation, perturbations and R_task as ``dexrl/HiFun-v0`` (r_mod
+    does not exist here). ``info`` as HiFunEnv's, without the activation figures (NaN)."""
+
+    metadata = HiFunEnv.metadata
+
+    def __init__(self, task: str = "trigger-press", cfg: hf.HiFunConfig | None = None,
+                 render_mode: str | None = None) -> None:  # fmt: skip
+        self.coord = HiFunEnv(task, cfg, render_mode=render_mode)
+        self.task, self.cfg = task, self.coord.cfg
+        m = self.coord.model
+        self.lo, self.hi = m.actuator_ctrlrange[7:].T
+        self._theta = self.coord.theta_reset.copy()
+        self.coord.skill = lambda k, obs: self._theta
+        self.observation_space = self.coord.observation_space
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6 + m.nu - 7,), np.float32)
+
+    def __getattr__(self, name: str):
+        # the scene's state (grip_pos, grip_target_pos, part_value, …) is the inner env's
+        if name == "coord":
+            raise AttributeError(name)
+        return getattr(self.coord, name)
+
+    def normalise(self, theta: np.ndarray) -> np.ndarray:
+        """Hand joint targets (rad) → [−1, 1] over each joint's range."""
+        return 2.0 * (np.asarray(theta) - self.lo) / (self.hi - self.lo) - 1.0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._theta = self.coord.theta_reset.copy()
+        obs, info = self.coord.reset(seed=seed)
+        return obs, self._flat_info(info)
+
+    @staticmethod
+    def _flat_info(info: dict) -> dict:
+        return {**info, "activation_error": math.nan, "last_activation_error": math.nan}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        n = self.action_space.shape[0]
+        if a.shape != (n,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {n} finite numbers [Δx (6), hand (22)], got "
+                             f"shape {a.shape}")  # fmt: skip
+        a = np.clip(a, -1.0, 1.0)
+        self._theta = self.lo + 0.5 * (a[6:] + 1.0) * (self.hi - self.lo)
+        obs, r, term, trunc, info = self.coord.step(np.concatenate((a[:6], [1.0])))
+        info = self._flat_info({**info, "reward_mod": 0.0, "activated": False})
+        return obs, r, term, trunc, info
+
+    def render(self):
+        return self.coord.render()
+
+    def close(self) -> None:
+        self.coord.close()

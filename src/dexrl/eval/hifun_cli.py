@@ -41,6 +41,13 @@ def _open(verb: str, targets: list[str]):
 
 
 def _env(run, perturb: tuple[str, ...] = ()):
+    """The run's env under ``perturb``, with the frozen skill the run was trained with."""
+    from dexrl.learners import rlpd
+
+    return rlpd.make_env(run, perturb=perturb)
+
+
+def _plain_env(run, perturb: tuple[str, ...] = ()):
     from dexrl.envs.hifun import HiFunEnv
 
     return HiFunEnv(run.cfg.learner.task, replace(run.cfg.task, perturb=perturb))
@@ -54,21 +61,36 @@ def perturbations(task: str) -> list[tuple[str, ...]]:
     return out
 
 
-def policies(run) -> dict[str, object]:
-    """Row name → ``policy(obs, env)``: the trained policy and the reference rows."""
+def row_name(run) -> str:
+    cfg = run.cfg.learner
+    if cfg.flat:
+        return f"flat RLPD, arm + hand (HIL-SERL-like) ({run.name})"
+    kind = "multi-head" if cfg.multi_head else "single-head"
+    skill = "residual skill" if cfg.skill_run else "kinesthetic-replay skill"
+    return f"HiFun (ours): RLPD coordination, {kind}, {skill} ({run.name})"
+
+
+def rows_of(runs) -> list[tuple[str, object, object]]:
+    """(row name, env factory(perturb), policy(obs, env)) for the trained runs and the
+    reference rows (on the first run's task)."""
     from dexrl.learners import rlpd
     from dexrl.tasks import hifun as hf
 
-    actor = rlpd.load_actor(run)
+    rows = []
+    for run in runs:
+        actor = rlpd.load_actor(run)
+        rows.append((row_name(run), lambda pt, run=run: _env(run, pt),
+                     lambda obs, env, actor=actor: actor.act(obs)))  # fmt: skip
 
     def no_hand(obs, env):
         a = hf.demonstrator(env)
         a[6] = 0.0
         return a
 
-    rows = {f"HiFun (ours): RLPD coordination ({run.name})": lambda obs, env: actor.act(obs),
-            "scripted demonstrator (privileged)": lambda obs, env: hf.demonstrator(env),
-            "arm only (hand never activated)": no_hand}  # fmt: skip
+    first = runs[0]
+    rows.append(("scripted demonstrator (privileged)", lambda pt: _plain_env(first, pt),
+                 lambda obs, env: hf.demonstrator(env)))  # fmt: skip
+    rows.append(("arm only (hand never activated)", lambda pt: _plain_env(first, pt), no_hand))
     return rows
 
 
@@ -100,22 +122,29 @@ def eval_main(target: str, argv: list[str]) -> int:
     p.add_argument("--perturb-trials", type=int, default=20,
                    help="episodes per perturbation (the seed: 20; 0 leaves them out)")  # fmt: skip
     p.add_argument("--seed", type=int, default=EVAL_SEED)
+    p.add_argument("--rows", nargs="*", default=[], metavar="RUN",
+                   help="more runs of the same task as rows (a flat or single-head run, …)")  # fmt: skip
     p.add_argument("--out", default=None, help="folder for the tables (default RUN/eval)")
     a = p.parse_args(argv)
     if a.trials < 1 or a.perturb_trials < 0:
         print("dexrl eval: --trials must be >= 1 and --perturb-trials >= 0", file=sys.stderr)
         return 2
-    opened = _open("eval", [target])
+    opened = _open("eval", [target, *a.rows])
     if opened is None:
         return 2
     run, out_dir = opened[0]
+    tasks = {r.cfg.learner.task for r, _ in opened}
+    if len(tasks) > 1 or any(r.cfg.learner.stage != "coordination" for r, _ in opened):
+        print(f"dexrl eval: every row must be a coordination (or flat) run of one task; got "
+              f"tasks {sorted(tasks)}", file=sys.stderr)  # fmt: skip
+        return 2
     conds = [((), a.trials)]
     if a.perturb_trials:
         conds += [(c, a.perturb_trials) for c in perturbations(run.cfg.learner.task)]
     table: dict[str, dict[str, dict[str, float]]] = {}
-    for name, policy in policies(run).items():
+    for name, make, policy in rows_of([r for r, _ in opened]):
         for perturb, n in conds:
-            env = _env(run, perturb)
+            env = make(perturb)
             try:
                 m = hf.run_episodes(env, policy, n, a.seed)
             finally:
@@ -205,8 +234,10 @@ def play_main(target: str, argv: list[str]) -> int:
     except ValueError as e:
         print(f"dexrl play: {e}", file=sys.stderr)
         return 2
-    policy = policies(run)
-    act = (next(iter(policy.values())) if a.policy == "trained"
+    from dexrl.learners import rlpd
+
+    actor = rlpd.load_actor(run)
+    act = ((lambda obs, env: actor.act(obs)) if a.policy == "trained"
            else (lambda obs, env: hf.demonstrator(env)))  # fmt: skip
     frames = []
     try:

@@ -37,8 +37,16 @@ import numpy as np
 import torch
 
 from dexrl.learners.rlpd_core import ReplayBuffer, RLPDAgent, RLPDConfig
+from dexrl.tasks import hifun as hf
 
 HIFUN_HEAD_DIMS = {"nav": (0, 1, 2, 3, 4, 5), "mod": (6,)}
+STAGES = ("coordination", "skill")
+
+
+def _skill_agent() -> RLPDConfig:
+    return RLPDConfig(heads=("skill",), hidden_dims=(128, 128), num_critics=5, utd_ratio=4,
+                      batch_size=128, init_temperature=0.05, target_entropy=-22.0,
+                      backup_entropy=False)  # fmt: skip
 
 
 def _paper_agent() -> RLPDConfig:
@@ -53,7 +61,17 @@ class Config:
 
     task: str = "trigger-press"
     """HiFun task (``--task``): trigger-press | unscrew | slot-retrieve."""
+    stage: str = "coordination"
+    """``coordination`` (the RLPD policy over [Δx, α]) or ``skill`` (``--stage skill``: the
+    residual SAC hand skill, :class:`dexrl.envs.hifun.HandSkillEnv`)."""
+    skill_run: str = ""
+    """Coordination stage: a trained ``skill`` run whose residual skill is frozen and used
+    (its actor is copied into this run's checkpoints); empty: kinesthetic replay of θ_ref."""
     agent: RLPDConfig = field(default_factory=_paper_agent)
+    flat: bool = False
+    """The flat baseline (HIL-SERL-like): one RLPD policy over the arm and the 22 hand targets
+    (:class:`dexrl.envs.hifun.FlatHiFunEnv`), one critic head on R_task, the same DMP buffer
+    and the same intervention interface (the corrector in the flat action space)."""
     multi_head: bool = True
     """False: one critic head trained on R_task + r_mod (the seed's "without multi-head")."""
     dmp_rollouts: int = 100
@@ -77,10 +95,20 @@ class Config:
     eval_every: int = 1000
     eval_episodes: int = 10
     checkpoint_every: int = 500
+    skill_env: hf.SkillConfig = field(default_factory=hf.SkillConfig)
+    """Skill stage: the hand-skill env (λ_res, reward weights, chuck randomisation)."""
+    skill_agent: RLPDConfig = field(default_factory=_skill_agent)
+    """Skill stage: SAC with one head, replay seeded with the demonstration (50/50)."""
+    skill_steps: int = 3000
+    """Skill stage: env steps of a run (``--timesteps`` overrides it)."""
+    skill_demos: int = 10
+    """Skill stage: kinesthetic-replay episodes (δθ = 0) that seed the replay."""
 
     def __post_init__(self) -> None:
         from dexrl.models.hifun_scene import TASKS
 
+        if self.stage not in STAGES:
+            raise ValueError(f"stage must be one of {STAGES}, got {self.stage!r}")
         if self.task not in TASKS:
             raise ValueError(f"unknown HiFun task '{self.task}'; valid: {', '.join(TASKS)}")
         for name in ("dmp_weights", "total_steps", "buffer_size", "intervene_patience",
@@ -93,10 +121,16 @@ class Config:
             raise ValueError(f"multi_head needs agent.heads ('nav', 'mod'), got {self.agent.heads}")
 
     def agent_config(self) -> RLPDConfig:
-        """The agent's config: one ``task`` head on the summed rewards without multi-head."""
-        if self.multi_head:
+        """The agent's config: one ``task`` head on the summed rewards without multi-head (and
+        for the flat baseline, whose env has no r_mod)."""
+        if self.multi_head and not self.flat:
             return self.agent
         return replace(self.agent, heads=("task",), head_action_dims=None)
+
+    @property
+    def streams(self) -> bool:
+        """Separate reward streams (R_task, r_mod) for the critic's heads."""
+        return self.multi_head and not self.flat
 
 
 PRESETS: dict[str, Config] = {
@@ -122,26 +156,41 @@ class _Task(argparse.Action):
         namespace.sets = [*getattr(namespace, "sets", []), f"learner.task={value}"]
 
 
+class _Stage(argparse.Action):
+    def __call__(self, parser, namespace, value, option_string=None):
+        namespace.sets = [*getattr(namespace, "sets", []), f"learner.stage={value}"]
+
+
 def add_train_args(p: argparse.ArgumentParser) -> None:
-    """``dexrl train hifun`` options: ``--task`` (``learner.task``)."""
+    """``dexrl train hifun`` options: ``--task`` (``learner.task``), ``--stage``
+    (``learner.stage``)."""
     from dexrl.models.hifun_scene import TASKS
 
     p.add_argument("--task", choices=list(TASKS), action=_Task, default=None,
                    help="HiFun task (default trigger-press; sets learner.task)")  # fmt: skip
+    p.add_argument("--stage", choices=list(STAGES), action=_Stage, default=None,
+                   help="coordination (default) or skill (the residual hand skill)")  # fmt: skip
 
 
 # -------------------------------------------------------------------------------- actions
-def to_env(a: np.ndarray) -> np.ndarray:
-    """Agent action [−1, 1]⁷ → env action (α = (a₇ + 1)/2)."""
+def to_env(a: np.ndarray, flat: bool = False) -> np.ndarray:
+    """Agent action [−1, 1]ⁿ → env action (α = (a₇ + 1)/2; the flat env's as it is)."""
     out = np.array(a, dtype=np.float32)
-    out[6] = 0.5 * (out[6] + 1.0)
+    if not flat:
+        out[6] = 0.5 * (out[6] + 1.0)
     return out
 
 
-def to_agent(a: np.ndarray) -> np.ndarray:
+def to_agent(a: np.ndarray, flat: bool = False) -> np.ndarray:
     out = np.array(a, dtype=np.float32)
-    out[6] = 2.0 * out[6] - 1.0
+    if not flat:
+        out[6] = 2.0 * out[6] - 1.0
     return np.clip(out, -1.0, 1.0)
+
+
+def act_dim(cfg: Config) -> int:
+    """7 ([Δx, α]) or, for the flat baseline, 28 ([Δx, 22 hand targets])."""
+    return 28 if cfg.flat else 7
 
 
 def rewards_of(info: dict, multi_head: bool) -> np.ndarray:
@@ -168,18 +217,20 @@ def _pose_in_target(env) -> np.ndarray:
     return np.concatenate((p, q))
 
 
-def record_demo(env, seed: int = 0) -> dict[str, np.ndarray]:
-    """One scripted demonstration: grip poses [T + 1, 7] in the target frame, α [T]."""
+def record_demo(env, seed: int = 0, flat: bool = False) -> dict[str, np.ndarray]:
+    """One scripted demonstration: grip poses [T + 1, 7] in the target frame and the rest of
+    its actions [T, n] (α, or the flat baseline's hand targets)."""
     from dexrl.tasks import hifun as hf
 
+    demo_act = hf.FlatDemonstrator() if flat else hf.demonstrator
     env.reset(seed=seed)
     poses, alphas = [_pose_in_target(env)], []
     success = False
     for _ in range(env.unwrapped.cfg.max_steps):
-        a = hf.demonstrator(env)
+        a = demo_act(env)
         _, _, term, trunc, info = env.step(a)
         poses.append(_pose_in_target(env))
-        alphas.append(float(a[6]))
+        alphas.append(np.asarray(a[6:], dtype=float))
         success = info["success"]
         if term or trunc:
             break
@@ -204,9 +255,10 @@ def fit_dmp(demo: dict[str, np.ndarray], dt: float, n_weights: int):
 
 
 def dmp_rollouts(env, demo, n: int, seed: int, buffer: ReplayBuffer, multi_head: bool,
-                 n_weights: int = 10) -> dict[str, float]:  # fmt: skip
+                 n_weights: int = 10, flat: bool = False) -> dict[str, float]:  # fmt: skip
     """Execute ``n`` DMP rollouts from randomised starts (the env's reset) with the goal fixed;
-    store their transitions in ``buffer``. Returns the rollouts' success rate."""
+    store their transitions in ``buffer``. Returns the rollouts' success rate. The actions
+    besides Δx (α, or the flat hand targets) are the demonstration's at the same progress."""
     import mujoco
 
     from dexrl.tasks import hifun as hf
@@ -230,13 +282,13 @@ def dmp_rollouts(env, demo, n: int, seed: int, buffer: ReplayBuffer, multi_head:
             r_des = np.zeros(9)
             mujoco.mju_quat2Mat(r_des, y[3:] / np.linalg.norm(y[3:]))
             r_des = r_t @ r_des.reshape(3, 3)
-            a = np.zeros(7, dtype=np.float32)
+            a = np.zeros(6 + alpha.shape[1], dtype=np.float32)
             a[:3] = np.clip((p_des - e.grip_pos()) / cfg.pos_step, -1, 1)
             a[3:6] = np.clip(hf.so3_log(r_des @ e.grip_rot().T) / cfg.rot_step, -1, 1)
             progress = min(t / max(len(ys) - 1, 1), 1.0)
-            a[6] = alpha[min(int(round(progress * (len(alpha) - 1))), len(alpha) - 1)]
+            a[6:] = alpha[min(int(round(progress * (len(alpha) - 1))), len(alpha) - 1)]
             nobs, _, term, trunc, info = env.step(a)
-            buffer.add(obs, to_agent(a), rewards_of(info, multi_head), nobs, term)
+            buffer.add(obs, to_agent(a, flat), rewards_of(info, multi_head), nobs, term)
             obs = nobs
             if term or trunc:
                 break
@@ -249,7 +301,15 @@ class Corrector:
     """The scripted human of the interventions (see the module doc)."""
 
     def __init__(self, cfg: Config) -> None:
+        from dexrl.tasks import hifun as hf
+
         self.cfg = cfg
+        self._flat = hf.FlatDemonstrator() if cfg.flat else None
+
+    def reset(self) -> None:
+        """A new episode (the flat demonstrator keeps its own skill clock)."""
+        if self._flat is not None:
+            self._flat.reset()
 
     def strays(self, env, errors: list[float], activated: bool) -> bool:
         """Does the policy go astray now? ``errors``: the grip errors of this episode so far."""
@@ -263,26 +323,66 @@ class Corrector:
     def act(self, env) -> np.ndarray:
         from dexrl.tasks import hifun as hf
 
-        return hf.demonstrator(env)
+        return self._flat(env) if self._flat is not None else hf.demonstrator(env)
 
 
 # ---------------------------------------------------------------------------- evaluation
-def evaluate(env, agent: RLPDAgent, episodes: int, seed: int) -> dict[str, float]:
+def evaluate(env, agent: RLPDAgent, episodes: int, seed: int, flat: bool = False):
     """The deterministic policy, no interventions (:func:`dexrl.tasks.hifun.run_episodes`)."""
     from dexrl.tasks import hifun as hf
 
-    return hf.run_episodes(env, lambda obs, _: to_env(agent.act(obs, deterministic=True)),
+    return hf.run_episodes(env, lambda obs, _: to_env(agent.act(obs, deterministic=True), flat),
                            episodes, seed)  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- the loop
-def make_env(run_or_cfg, task_cfg=None):
-    """The run's HiFun env (its task and env config)."""
-    from dexrl.envs.hifun import HiFunEnv
+def skill_of(state: dict | None, task: str, model) -> object | None:
+    """The frozen residual skill stored in a checkpoint (``state["skill"]``), or None."""
+    if not state:
+        return None
+    from dexrl.learners.rlpd_core import TanhGaussianActor
 
-    if task_cfg is None:
-        return HiFunEnv(run_or_cfg.cfg.learner.task, run_or_cfg.cfg.task)
-    return HiFunEnv(run_or_cfg, task_cfg)
+    actor = TanhGaussianActor(state["obs_dim"], state["act_dim"], tuple(state["hidden_dims"]))
+    actor.load_state_dict(state["actor"])
+    actor.eval()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return actor.deterministic(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+    lo, hi = model.actuator_ctrlrange[7:].T
+    return hf.ResidualSkill(hf.load_reference(task), act, float(state["scale"]), lo, hi)
+
+
+def skill_state(run) -> dict:
+    """The residual skill of a ``skill`` run, in the form a coordination checkpoint keeps."""
+    from dexrl.runs.lifecycle import Run
+
+    srun = run if hasattr(run, "load_checkpoint") else Run.open(run)
+    if srun.cfg.learner.stage != "skill":
+        raise ValueError(f"'{srun.dir}' is a {srun.cfg.learner.stage} run, not a skill run")
+    ck = srun.load_checkpoint()
+    a = ck["agent"]
+    return {"actor": a["actor"], "obs_dim": a["obs_dim"], "act_dim": a["act_dim"],
+            "hidden_dims": list(srun.cfg.learner.skill_agent.hidden_dims),
+            "scale": srun.cfg.learner.skill_env.residual_scale, "task": srun.cfg.learner.task,
+            "from": str(srun.dir)}  # fmt: skip
+
+
+def make_env(run, skill: dict | None = None, perturb: tuple[str, ...] | None = None):
+    """The run's HiFun env: its task and env config, with the frozen residual skill ``skill``
+    (:func:`skill_state`; None: the run checkpoint's own, else kinesthetic replay)."""
+    from dexrl.envs.hifun import FlatHiFunEnv, HiFunEnv
+
+    cfg = run.cfg.task if perturb is None else replace(run.cfg.task, perturb=perturb)
+    if run.cfg.learner.flat:
+        return FlatHiFunEnv(run.cfg.learner.task, cfg)
+    env = HiFunEnv(run.cfg.learner.task, cfg)
+    if skill is None and run.checkpoint_path().is_file():
+        skill = run.load_checkpoint().get("skill")
+    if skill:
+        env.skill = skill_of(skill, run.cfg.learner.task, env.model)
+    return env
 
 
 def _buffers_path(run):
@@ -290,7 +390,7 @@ def _buffers_path(run):
 
 
 def save(run, agent: RLPDAgent, state: dict, online: ReplayBuffer, offline: ReplayBuffer,
-         periodic: bool) -> None:  # fmt: skip
+         periodic: bool, **extra) -> None:  # fmt: skip
     """The agent and counters (``latest.pt``) and both replay buffers (``buffers.npz``, written
     atomically beside it), so that a killed run resumes where it stopped."""
     import io
@@ -301,7 +401,7 @@ def save(run, agent: RLPDAgent, state: dict, online: ReplayBuffer, offline: Repl
     on, off = online.state_dict(), offline.state_dict()
     np.savez_compressed(buf, **{f"online/{k}": np.asarray(v) for k, v in on.items()},
                         **{f"offline/{k}": np.asarray(v) for k, v in off.items()})  # fmt: skip
-    ck = {"agent": agent.state_dict(), **state}
+    ck = {"agent": agent.state_dict(), **state, **extra}
     run.save_checkpoint(ck)
     atomic_write_bytes(_buffers_path(run), buf.getvalue())
     if periodic:
@@ -325,15 +425,24 @@ def train(run, args) -> int:
     from dexrl.runtime import sigterm_as_interrupt
 
     cfg: Config = run.cfg.learner
+    if cfg.stage == "skill":
+        return train_skill(run, args)
     torch.set_num_threads(int(args.threads or 1))
     torch.manual_seed(run.seed)
-    env = make_env(run)
-    obs_dim = env.observation_space.shape[0]
+    resumed = run.checkpoint_path().is_file()
+    skill = run.load_checkpoint().get("skill") if resumed else None
+    if not resumed and cfg.skill_run:
+        skill = skill_state(cfg.skill_run)
+        if skill["task"] != cfg.task:
+            raise ValueError(f"skill run '{cfg.skill_run}' is for '{skill['task']}', not "
+                             f"'{cfg.task}'")  # fmt: skip
+    env = make_env(run, skill or {})
+    obs_dim, ad, flat = env.observation_space.shape[0], act_dim(cfg), cfg.flat
     acfg = cfg.agent_config()
-    agent = RLPDAgent(obs_dim, 7, acfg, seed=run.seed)
+    agent = RLPDAgent(obs_dim, ad, acfg, seed=run.seed)
     nh = acfg.num_heads
-    online = ReplayBuffer(obs_dim, 7, nh, cfg.buffer_size)
-    offline = ReplayBuffer(obs_dim, 7, nh, max(cfg.buffer_size // 4, 1000))
+    online = ReplayBuffer(obs_dim, ad, nh, cfg.buffer_size)
+    offline = ReplayBuffer(obs_dim, ad, nh, max(cfg.buffer_size // 4, 1000))
     state = {"steps": 0, "episodes": 0, "warm": False, "interventions": 0}
     metrics = run.metrics()
     if run.checkpoint_path().is_file():
@@ -348,54 +457,57 @@ def train(run, args) -> int:
     budget = args.minutes * 60 if args.minutes is not None else math.inf
     t0 = time.time()
     t_prev = float(metrics.rows[-1].get("time_s") or 0) if metrics.rows else 0.0
-    print(f"dexrl: training hifun/{cfg.task} with RLPD ({'multi' if cfg.multi_head else 'single'}"
-          f"-head, {acfg.num_critics} critics, UTD {acfg.utd_ratio}) → {run.dir}"
+    kind = "flat baseline" if flat else ("multi" if cfg.multi_head else "single") + "-head"
+    print(f"dexrl: training hifun/{cfg.task} with RLPD ({kind}, {acfg.num_critics} critics, "
+          f"UTD {acfg.utd_ratio}) → {run.dir}"
           + (f" (resumed at {state['steps']} steps)" if state["steps"] else ""), flush=True)  # fmt: skip
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run.dir / "tb"))
     interrupted = False
     corrector = Corrector(cfg)
+    env_eval = make_env(run, skill or {})
     with sigterm_as_interrupt():
         try:
             if not state["warm"]:
-                demo = record_demo(env, seed=run.seed)
+                demo = record_demo(env, seed=run.seed, flat=flat)
                 warm = dmp_rollouts(env, demo, cfg.dmp_rollouts, 1_000_000 + run.seed, offline,
-                                    cfg.multi_head, cfg.dmp_weights)  # fmt: skip
+                                    cfg.streams, cfg.dmp_weights, flat)  # fmt: skip
                 pre_agent = replace(acfg, bc_weight=cfg.pretrain_bc)
                 agent.cfg = pre_agent
                 pre = agent.pretrain(offline, cfg.pretrain_steps, rng) if cfg.pretrain_steps else {}
                 agent.cfg = replace(acfg, bc_weight=cfg.online_bc)
-                ev = evaluate(env, agent, cfg.eval_episodes, 2_000_000)
+                ev = evaluate(env, agent, cfg.eval_episodes, 2_000_000, flat)
                 row = {"steps": 0, "episodes": 0, "offline_transitions": len(offline),
                        **warm, **{f"pretrain/{k}": v for k, v in pre.items()},
                        **{f"eval/{k}": v for k, v in ev.items()},
                        "time_s": time.time() - t0}  # fmt: skip
                 metrics.log(row)
                 state["warm"] = True
-                save(run, agent, state, online, offline, periodic=False)
+                save(run, agent, state, online, offline, periodic=False, skill=skill)
                 if not args.quiet:
                     print(f"dexrl: warm start: {len(offline)} DMP transitions, DMP success "
                           f"{warm['dmp_success']:.2f}; after pre-training the policy succeeds "
                           f"{ev['success_rate']:.2f}", flush=True)  # fmt: skip
             agent.cfg = replace(acfg, bc_weight=cfg.online_bc)
             obs, _ = env.reset(seed=run.seed * 7919 + state["episodes"])
+            corrector.reset()
             errors, ep_int, ep_steps, take_over, upd = [], 0, 0, 0, {}
             while state["steps"] < end and time.time() - t0 <= budget:
                 e = env.unwrapped
                 if take_over > 0:
                     a_env, intervened = corrector.act(env), True
                     # it hands back only between skills, never with its own skill under way
-                    take_over -= int(e.active_steps == 0)
+                    take_over -= int(flat or e.active_steps == 0)
                 else:
-                    a_env, intervened = to_env(agent.act(obs)), False
+                    a_env, intervened = to_env(agent.act(obs), flat), False
                 nobs, _, term, trunc, info = env.step(a_env)
                 errors.append(info["grip_error"])
                 if (not intervened and cfg.interventions and not term
                         and corrector.strays(env, errors, info["activated"])):  # fmt: skip
                     take_over = cfg.intervene_steps
-                online.add(obs, to_agent(a_env), rewards_of(info, cfg.multi_head), nobs, term,
-                           intervened)  # fmt: skip
+                online.add(obs, to_agent(a_env, flat), rewards_of(info, cfg.streams), nobs,
+                           term, intervened)  # fmt: skip
                 upd = agent.update(online, offline, rng)
                 state["steps"] += 1
                 ep_steps += 1
@@ -415,10 +527,11 @@ def train(run, args) -> int:
                         if k != "steps" and isinstance(v, float) and math.isfinite(v):
                             writer.add_scalar(f"hifun/{k}", v, state["steps"])
                     obs, _ = env.reset(seed=run.seed * 7919 + state["episodes"])
+                    corrector.reset()
                     errors, ep_int, ep_steps, take_over = [], 0, 0, 0
                     del e
                 if state["steps"] % cfg.eval_every == 0:
-                    ev = evaluate(make_env(run), agent, cfg.eval_episodes, 2_000_000)
+                    ev = evaluate(env_eval, agent, cfg.eval_episodes, 2_000_000, flat)
                     metrics.log({"steps": state["steps"], "episodes": state["episodes"],
                                  **{f"eval/{k}": v for k, v in ev.items()},
                                  "time_s": t_prev + time.time() - t0})  # fmt: skip
@@ -427,13 +540,118 @@ def train(run, args) -> int:
                               f"eval success {ev['success_rate']:.2f} | interventions "
                               f"{state['interventions']} | {time.time() - t0:.0f} s", flush=True)  # fmt: skip
                 if state["steps"] % cfg.checkpoint_every == 0:
-                    save(run, agent, state, online, offline, periodic=True)
+                    save(run, agent, state, online, offline, periodic=True, skill=skill)
         except KeyboardInterrupt:
             interrupted = True
         finally:
-            save(run, agent, state, online, offline, periodic=False)
+            save(run, agent, state, online, offline, periodic=False, skill=skill)
             writer.close()
             env.close()
+    print(f"dexrl: {'interrupted; ' if interrupted else ''}saved {state['steps']} steps to "
+          f"{run.checkpoint_path()}", flush=True)  # fmt: skip
+    return 130 if interrupted else 0
+
+
+def train_skill(run, args) -> int:
+    """The residual SAC hand skill (:class:`dexrl.envs.hifun.HandSkillEnv`): replay seeded
+    with ``skill_demos`` kinesthetic-replay episodes (δθ = 0), then SAC with ``utd_ratio``
+    updates per step, sampling 50/50 from the demonstrations and its own experience."""
+    from dexrl.envs.hifun import HandSkillEnv
+    from dexrl.runtime import sigterm_as_interrupt
+
+    cfg: Config = run.cfg.learner
+    torch.set_num_threads(int(args.threads or 1))
+    torch.manual_seed(run.seed)
+    env = HandSkillEnv(cfg.task, run.cfg.task, cfg.skill_env)
+    od, ad = env.observation_space.shape[0], env.action_space.shape[0]
+    agent = RLPDAgent(od, ad, cfg.skill_agent, seed=run.seed)
+    online = ReplayBuffer(od, ad, 1, cfg.buffer_size)
+    demos = ReplayBuffer(od, ad, 1, max(cfg.skill_demos * cfg.skill_env.max_steps, 1))
+    state = {"steps": 0, "episodes": 0, "warm": False}
+    metrics = run.metrics()
+    if run.checkpoint_path().is_file():
+        ck = run.load_checkpoint()
+        agent.load_state_dict(ck["agent"])
+        state.update({k: ck[k] for k in state if k in ck})
+        _load_buffers(run, online, demos)
+    metrics.truncate_after("steps", state["steps"])
+    rng = np.random.default_rng(run.seed + state["steps"])
+    end = args.timesteps or cfg.skill_steps
+    budget = args.minutes * 60 if args.minutes is not None else math.inf
+    t0 = time.time()
+    t_prev = float(metrics.rows[-1].get("time_s") or 0) if metrics.rows else 0.0
+    print(f"dexrl: training the hifun/{cfg.task} residual hand skill with SAC → {run.dir}"
+          + (f" (resumed at {state['steps']} steps)" if state["steps"] else ""), flush=True)  # fmt: skip
+    zero = np.zeros(ad, dtype=np.float32)
+
+    env_eval = HandSkillEnv(cfg.task, run.cfg.task, cfg.skill_env)
+
+    def episode(policy, seed, env=env):
+        obs, _ = env.reset(seed=seed)
+        ret, info = 0.0, {}
+        while True:
+            a = policy(obs)
+            nobs, r, term, trunc, info = env.step(a)
+            yield obs, a, r, nobs, term
+            ret += r
+            obs = nobs
+            if term or trunc:
+                break
+        episode.last = (ret, bool(info.get("success")), env.steps)
+
+    def evaluate_skill(policy, n):
+        wins = []
+        for i in range(n):
+            for _ in episode(policy, 3_000_000 + i, env_eval):
+                pass
+            wins.append(episode.last[1])
+        return float(np.mean(wins))
+
+    interrupted = False
+    with sigterm_as_interrupt():
+        try:
+            if not state["warm"]:
+                for i in range(cfg.skill_demos):
+                    for obs, a, r, nobs, term in episode(lambda o: zero, 4_000_000 + i):
+                        demos.add(obs, a, [r], nobs, term)
+                replay = evaluate_skill(lambda o: zero, cfg.eval_episodes)
+                metrics.log({"steps": 0, "episodes": 0, "eval/success_rate": replay,
+                             "time_s": time.time() - t0})  # fmt: skip
+                state["warm"] = True
+                if not args.quiet:
+                    print(f"dexrl: {len(demos)} demonstration transitions; kinesthetic replay "
+                          f"succeeds {replay:.2f}", flush=True)  # fmt: skip
+            while state["steps"] < end and time.time() - t0 <= budget:
+                for obs, a, r, nobs, term in episode(
+                    agent.act, run.seed * 7919 + state["episodes"]
+                ):
+                    online.add(obs, a, [r], nobs, term)
+                    upd = agent.update(online, demos, rng)
+                    state["steps"] += 1
+                    if state["steps"] % cfg.eval_every == 0:
+                        ev = evaluate_skill(lambda o: agent.act(o, deterministic=True),
+                                            cfg.eval_episodes)  # fmt: skip
+                        metrics.log({"steps": state["steps"], "episodes": state["episodes"],
+                                     "eval/success_rate": ev, "time_s": t_prev + time.time() - t0})  # fmt: skip
+                        if not args.quiet:
+                            print(f"dexrl: {state['steps']} steps | skill eval success {ev:.2f}"
+                                  f" | {time.time() - t0:.0f} s", flush=True)  # fmt: skip
+                    if state["steps"] % cfg.checkpoint_every == 0:
+                        save(run, agent, state, online, demos, periodic=True)
+                    if state["steps"] >= end:
+                        break
+                state["episodes"] += 1
+                ret, win, n = episode.last
+                metrics.log({"steps": state["steps"], "episodes": state["episodes"],
+                             "success": float(win), "episode_steps": n, "return": ret,
+                             **{f"train/{k}": v for k, v in upd.items()},
+                             "time_s": t_prev + time.time() - t0})  # fmt: skip
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            save(run, agent, state, online, demos, periodic=False)
+            env.close()
+            env_eval.close()
     print(f"dexrl: {'interrupted; ' if interrupted else ''}saved {state['steps']} steps to "
           f"{run.checkpoint_path()}", flush=True)  # fmt: skip
     return 130 if interrupted else 0
@@ -442,22 +660,27 @@ def train(run, args) -> int:
 class Actor:
     """A trained coordination policy: ``act(obs) -> env action`` (deterministic)."""
 
-    def __init__(self, agent: RLPDAgent) -> None:
-        self.agent = agent
+    def __init__(self, agent: RLPDAgent, flat: bool = False) -> None:
+        self.agent, self.flat = agent, flat
         self.checkpoint_info: dict[str, int] = {}
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        return to_env(self.agent.act(obs, deterministic=True))
+        return to_env(self.agent.act(obs, deterministic=True), self.flat)
 
 
 def load_actor(run, env=None, checkpoint=None) -> Actor:
+    """The deterministic coordination policy of a run's checkpoint (its env, with the frozen
+    skill the run used: :func:`make_env`)."""
     ck = run.load_checkpoint(checkpoint)
     cfg: Config = run.cfg.learner
+    if cfg.stage != "coordination":
+        raise ValueError(f"'{run.dir}' is a {cfg.stage} run: its policy is a hand skill, "
+                         f"used by a coordination run (learner.skill_run)")  # fmt: skip
     from dexrl.envs.hifun import OBS_DIM
 
-    agent = RLPDAgent(OBS_DIM, 7, cfg.agent_config())
+    agent = RLPDAgent(OBS_DIM, act_dim(cfg), cfg.agent_config())
     agent.load_state_dict(ck["agent"])
-    actor = Actor(agent)
+    actor = Actor(agent, cfg.flat)
     actor.checkpoint_info = {"steps": int(ck.get("steps", 0))}
     return actor
 

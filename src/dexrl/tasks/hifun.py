@@ -348,18 +348,59 @@ def demonstrator(env, cfg: DemoConfig | None = None, rng: np.random.Generator | 
     a[6] = 1.0
     if k < close + cfg.settle_steps:
         return a
+    a[:6] = arm_motion(e, cfg)
+    return a
+
+
+def arm_motion(e, cfg: DemoConfig) -> np.ndarray:
+    """The demonstrator's Δx [6] for the arm's part of the task, once the hand holds the part."""
+    c = e.cfg
+    out = np.zeros(6)
     motion = ARM_MOTIONS[e.task]
     if motion == "lift":
-        a[2] = cfg.lift_speed
+        out[2] = cfg.lift_speed
     elif motion == "turn":
         axis = e.part_axis()
         dw = -cfg.turn_speed * c.rot_step * axis
         center = e.part_pos()
         p = e.grip_pos()
         dp = so3_exp(dw) @ (p - center) + center - p
-        a[:3] = np.clip(dp / c.pos_step, -1, 1)
-        a[3:6] = -cfg.turn_speed * axis
-    return a
+        out[:3] = np.clip(dp / c.pos_step, -1, 1)
+        out[3:6] = -cfg.turn_speed * axis
+    return out
+
+
+class FlatDemonstrator:
+    """The scripted demonstrator in the flat action space [Δx (6), hand targets (22) in
+    [−1, 1]] of :class:`dexrl.envs.hifun.FlatHiFunEnv` (the corrector of the flat baseline):
+    the same approach, then the reference trajectory θ_ref replayed on its own clock, then the
+    same arm motion. Stateful: :meth:`reset` at every episode."""
+
+    def __init__(self, cfg: DemoConfig | None = None) -> None:
+        self.cfg = cfg or DemoConfig()
+        self.k = 0
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def __call__(self, env) -> np.ndarray:
+        e = env.unwrapped
+        c, cfg = e.coord.cfg, self.cfg
+        coord = e.coord
+        err_p = coord.grip_target_pos() - coord.grip_pos()
+        err_w = so3_log(coord.grip_target_rot() @ coord.grip_rot().T)
+        a = np.zeros(6)
+        if self.k == 0 and (np.linalg.norm(err_p) > cfg.activate_within
+                            or np.linalg.norm(err_w) > 0.05):  # fmt: skip
+            a[:3] = np.clip(cfg.gain * err_p / c.pos_step, -1, 1)
+            a[3:6] = np.clip(cfg.gain * err_w / c.rot_step, -1, 1)
+            theta = coord.theta_reset
+        else:
+            self.k += 1
+            theta = coord.ref.at(self.k)
+            if self.k >= CLOSE_STEPS[coord.task] + cfg.settle_steps:
+                a = arm_motion(coord, cfg)
+        return np.concatenate((a, e.normalise(theta))).astype(np.float32)
 
 
 # ----------------------------------------------------------------------------- protocol
@@ -385,3 +426,45 @@ def run_episodes(env, policy, episodes: int, seed: int) -> dict[str, float]:
             "cycle_time_s": float(np.mean(times)) if times else math.nan,
             "activation_error_p95": float(np.percentile(act_err, 95)) if act_err else math.nan,
             "activated": len(act_err) / episodes, "episodes": episodes}  # fmt: skip
+
+
+# ------------------------------------------------------------------------- residual skill
+@dataclass(frozen=True)
+class SkillConfig:
+    """The hand-skill level (the residual SAC skill, docs/tasks/hifun.md "Hand skills")."""
+
+    residual_scale: float = 0.3
+    """λ_res (rad): θ = θ_ref(k) + λ_res·δθ, δθ ∈ [−1, 1]²²."""
+    w_track: float = 1.0
+    """ω_track of −ω_track‖θ_cur − θ_ref(k)‖² (measured joint angles, rad²)."""
+    w_force: float = 0.02
+    """ω_force of ω_force·Σ min(‖f_i‖, F_max,i) (fingertip touch, N)."""
+    success_bonus: float = 10.0
+    max_steps: int = 40
+    """Skill steps before truncation (4 s at 10 Hz)."""
+    tighten: tuple[float, float] = (1.0, 6.0)
+    """``unscrew``: the chuck's friction × U(lo, hi) per episode (randomisation that a skill
+    robust to a re-tightened chuck needs; (1, 1) leaves it nominal)."""
+
+    def __post_init__(self) -> None:
+        for name in ("residual_scale", "success_bonus"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"SkillConfig.{name} must be a finite number > 0, got {v}")
+        if self.w_track < 0 or self.w_force < 0 or self.max_steps < 1:
+            raise ValueError("w_track and w_force must be >= 0 and max_steps >= 1")
+        lo, hi = self.tighten
+        if not 0 < lo <= hi:
+            raise ValueError(f"tighten must be (lo, hi) with 0 < lo <= hi, got {self.tighten}")
+
+
+class ResidualSkill:
+    """θ_skill = θ_ref(k) + λ_res·δθ(skill obs), δθ from a frozen actor (``act(obs) -> [22]``
+    in [−1, 1], deterministic), clipped to the hand's ranges."""
+
+    def __init__(self, ref: Reference, actor, scale: float, lo: np.ndarray, hi: np.ndarray):
+        self.ref, self.actor, self.scale, self.lo, self.hi = ref, actor, scale, lo, hi
+
+    def __call__(self, k: int, obs: np.ndarray) -> np.ndarray:
+        delta = np.asarray(self.actor(obs), dtype=float)
+        return np.clip(self.ref.at(k) + self.scale * delta, self.lo, self.hi)
