@@ -207,3 +207,20 @@ def test_the_shipped_grasping_policy_picks_an_object():
             break
     env.close()
     assert wins >= 2, info
+
+
+@_menagerie("franka_fr3", "sharpa_wave")
+def test_the_shipped_hifun_policy_presses_the_trigger():
+    policy = pretrained.load("hifun/trigger-press")
+    assert policy.task == "hifun" and policy.hand == "sharpa_wave" and policy.action_dim == 7
+    env = policy.make_env()
+    wins = 0
+    for seed in (10_000, 10_001):
+        obs, info = env.reset(seed=seed)
+        for _ in range(env.unwrapped.cfg.max_steps):
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            if terminated or truncated:
+                break
+        wins += int(info["success"])
+    env.close()
+    assert wins == 2, info

@@ -103,6 +103,9 @@ class Config:
     """Skill stage: env steps of a run (``--timesteps`` overrides it)."""
     skill_demos: int = 10
     """Skill stage: kinesthetic-replay episodes (δθ = 0) that seed the replay."""
+    skill_pretrain_steps: int = 500
+    """Skill stage: SAC + BC updates on the demonstrations before the first step (weight
+    ``pretrain_bc``; ``online_bc`` after), so that the skill starts as kinesthetic replay."""
 
     def __post_init__(self) -> None:
         from dexrl.models.hifun_scene import TASKS
@@ -554,8 +557,9 @@ def train(run, args) -> int:
 
 def train_skill(run, args) -> int:
     """The residual SAC hand skill (:class:`dexrl.envs.hifun.HandSkillEnv`): replay seeded
-    with ``skill_demos`` kinesthetic-replay episodes (δθ = 0), then SAC with ``utd_ratio``
-    updates per step, sampling 50/50 from the demonstrations and its own experience."""
+    with ``skill_demos`` kinesthetic-replay episodes (δθ = 0), ``skill_pretrain_steps`` of
+    SAC + BC on them, then SAC with ``utd_ratio`` updates per step, sampling 50/50 from the
+    demonstrations and its own experience (a BC term on the demonstration rows)."""
     from dexrl.envs.hifun import HandSkillEnv
     from dexrl.runtime import sigterm_as_interrupt
 
@@ -614,6 +618,9 @@ def train_skill(run, args) -> int:
                 for i in range(cfg.skill_demos):
                     for obs, a, r, nobs, term in episode(lambda o: zero, 4_000_000 + i):
                         demos.add(obs, a, [r], nobs, term)
+                if cfg.skill_pretrain_steps:
+                    agent.cfg = replace(cfg.skill_agent, bc_weight=cfg.pretrain_bc)
+                    agent.pretrain(demos, cfg.skill_pretrain_steps, rng)
                 replay = evaluate_skill(lambda o: zero, cfg.eval_episodes)
                 metrics.log({"steps": 0, "episodes": 0, "eval/success_rate": replay,
                              "time_s": time.time() - t0})  # fmt: skip

@@ -165,7 +165,8 @@ class PretrainedPolicy:
             )
         overrides.pop("hand", None)
         registry.register_gym()  # idempotent; `import dexrl` has normally done it
-        kw = {"cfg": self.task_config, **overrides}
+        # e.g. a HiFun policy's task and frozen skill
+        kw = {"cfg": self.task_config, **getattr(self._actor, "env_kwargs", {}), **overrides}
         return gym.make(registry.get(self.task).env_id, hand=self.hand, **kw)
 
     def reset(self) -> None:
@@ -298,8 +299,40 @@ def _load_fcn_q(run, task_cfg, checkpoint=None):
     return _GraspActor(run, task_cfg, checkpoint)
 
 
+class _HiFunActor:
+    """A HiFun coordination policy (``rlpd``) restored from a run's checkpoint: its env is the
+    run's task with the frozen skill it was trained with (``env_kwargs``)."""
+
+    def __init__(self, run, task_cfg, checkpoint: str | Path | None = None) -> None:
+        from dexrl.envs.hifun import OBS_DIM
+        from dexrl.learners import rlpd
+
+        self.task_config = task_cfg
+        self.actor = rlpd.load_actor(run, None, checkpoint)
+        self.checkpoint_info = self.actor.checkpoint_info
+        self.num_actions = rlpd.act_dim(run.cfg.learner)
+        self.obs_groups = ["policy"]
+        self.obs_dims = {"policy": OBS_DIM}
+        env = rlpd.make_env(run)  # the frozen skill, if the run had one
+        skill = None if env.__class__.__name__ == "FlatHiFunEnv" else env.skill
+        env.close()
+        self.env_kwargs = {"task": run.cfg.learner.task}
+        if skill is not None and skill.__class__.__name__ == "ResidualSkill":
+            self.env_kwargs["skill"] = skill
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, arrays: dict) -> Any:
+        return self.actor.act(arrays["policy"])
+
+
+def _load_rlpd(run, task_cfg, checkpoint=None):
+    return _HiFunActor(run, task_cfg, checkpoint)
+
+
 LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "sb3-ppo": _load_sb3_ppo,
-                                          "fcn-q": _load_fcn_q}  # fmt: skip
+                                          "fcn-q": _load_fcn_q, "rlpd": _load_rlpd}  # fmt: skip
 """Learner family → ``loader(run, task_cfg, checkpoint=None)`` returning an actor with
 ``task_config``, ``checkpoint_info``, ``num_actions``, ``obs_groups``, ``obs_dims``,
 ``reset()`` and ``act(dict of 1-D float32 arrays) -> array [A]``."""
