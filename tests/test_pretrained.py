@@ -224,3 +224,16 @@ def test_the_shipped_hifun_policy_presses_the_trigger():
         wins += int(info["success"])
     env.close()
     assert wins == 2, info
+
+
+@_menagerie("franka_fr3", "sharpa_wave")
+def test_the_shipped_hifun_policy_pulls_the_handle_out():
+    policy = pretrained.load("hifun/slot-retrieve")
+    env = policy.make_env()
+    obs, info = env.reset(seed=10_002)
+    for _ in range(env.unwrapped.cfg.max_steps):
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        if terminated or truncated:
+            break
+    env.close()
+    assert info["success"] and info["part"] >= 0.12, info
