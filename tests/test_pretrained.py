@@ -237,3 +237,19 @@ def test_the_shipped_hifun_policy_pulls_the_handle_out():
             break
     env.close()
     assert info["success"] and info["part"] >= 0.12, info
+
+
+@_menagerie("franka_fr3", "sharpa_wave")
+def test_the_shipped_hifun_policy_turns_the_chuck():
+    policy = pretrained.load("hifun/unscrew")
+    env = policy.make_env()
+    wins = 0
+    for seed in (10_000, 10_001, 10_002):
+        obs, info = env.reset(seed=seed)
+        for _ in range(env.unwrapped.cfg.max_steps):
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            if terminated or truncated:
+                break
+        wins += int(info["success"])
+    env.close()
+    assert wins >= 2, info

@@ -352,6 +352,27 @@ def test_pretrain_behaviour_cloning():
     assert err() < 0.05 and stats["bc_loss"] < 0.1
 
 
+def test_bc_on_the_sampled_action_narrows_the_policy():
+    """BC on the deterministic action leaves the actor's noise to the entropy bonus; BC on the
+    sampled action (``bc_sampled``) also shrinks σ where the data agree."""
+    rng = np.random.default_rng(0)
+    offline = ReplayBuffer(3, 3, 2, 2000)
+    obs = rng.uniform(-1, 1, (2000, 3)).astype(np.float32)
+    act = 0.8 * obs
+    offline.add(obs, act, _bandit_reward(obs, act), obs, True)
+    stds = {}
+    for sampled in (False, True):
+        cfg = RLPDConfig(**SMALL, actor_lr=1e-3, critic_lr=1e-3, bc_weight=5.0,
+                         bc_sampled=sampled, init_temperature=0.05)  # fmt: skip
+        agent = RLPDAgent(3, 3, cfg, seed=0)
+        agent.pretrain(offline, 150, np.random.default_rng(1))
+        with torch.no_grad():
+            _, log_std = agent.actor(torch.as_tensor(obs[:256]))
+        stds[sampled] = float(log_std.exp().mean())
+        assert float(((agent.act(obs[:256], True) - act[:256]) ** 2).sum(1).mean()) < 0.05
+    assert stds[True] < 0.5 * stds[False], stds
+
+
 # --------------------------------------------------------------------------------- resume
 def test_state_dict_resumes_exactly():
     cfg = RLPDConfig(**SMALL, bc_weight=0.5, head_action_dims={"nav": (0,), "mod": (1,)})

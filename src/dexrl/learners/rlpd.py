@@ -46,13 +46,14 @@ STAGES = ("coordination", "skill")
 def _skill_agent() -> RLPDConfig:
     return RLPDConfig(heads=("skill",), hidden_dims=(128, 128), num_critics=5, utd_ratio=4,
                       batch_size=128, init_temperature=0.05, target_entropy=-22.0,
-                      backup_entropy=False)  # fmt: skip
+                      backup_entropy=False, bc_sampled=True)  # fmt: skip
 
 
 def _paper_agent() -> RLPDConfig:
     # RLPD's settings (no entropy bonus in the TD target: RLPD's own default, and with a
     # terminal success reward a per-step entropy bonus pays the policy for not finishing)
-    return RLPDConfig(head_action_dims=HIFUN_HEAD_DIMS, backup_entropy=False)
+    # imitation on the sampled action (bc_sampled), so that it narrows the policy's noise too
+    return RLPDConfig(head_action_dims=HIFUN_HEAD_DIMS, backup_entropy=False, bc_sampled=True)
 
 
 @dataclass(frozen=True)

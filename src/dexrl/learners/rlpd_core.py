@@ -98,6 +98,11 @@ class RLPDConfig:
     iaw_temperature: float = 1.0
     """τ_I in ``w = σ(Norm(A^I) / τ_I)``."""
     intervention_bc_weight: float = 1.0
+    bc_sampled: bool = False
+    """The BC and intervention-BC terms on the *sampled* (reparameterised) action instead of
+    the deterministic one: E‖tanh(μ + σε) − a‖² = the mean's error plus a variance term, so
+    imitation also shrinks the policy's noise where the demonstrations agree (on the mean
+    alone, the entropy bonus keeps σ near 1 and a sampled α fires the skill anywhere)."""
     grad_clip: float | None = None
     """Max global gradient norm of the actor and critic updates; None: no clipping."""
 
@@ -616,7 +621,9 @@ class RLPDAgent:
         out: dict[str, float] = {"actor_q_loss": loss.item()}
 
         need_det = cfg.bc_weight > 0 or cfg.intervention_weighting != "none"
-        det = self.actor.deterministic(obs) if need_det else None
+        det = None
+        if need_det:
+            det = action if cfg.bc_sampled else self.actor.deterministic(obs)
         offline = batch.get("offline")
         if cfg.bc_weight > 0 and offline is not None and bool(offline.any()):
             bc = (det[offline] - batch["action"][offline]).pow(2).sum(-1).mean()
