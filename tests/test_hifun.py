@@ -280,6 +280,15 @@ def test_flat_baseline_env_demonstrator_and_training(tmp_path):
                      "--timesteps", "3", "--threads", "1", "--run-dir", root, "--quiet"]) == 0  # fmt: skip
     run = Run.open(tmp_path / "hifun" / "f")
     assert run.load_checkpoint()["agent"]["act_dim"] == 28
-    assert cli.main(["eval", str(run.dir), "--trials", "1", "--perturb-trials", "0"]) == 0
+    # the BC baseline: demonstrations and BC only, no online phase
+    assert cli.main(["train", "hifun", "--task", "slot-retrieve", "--name", "bc", "--seed", "1",
+                     "--set", "flat=true", "--set", "bc_demos=2", "--set", "bc_steps=5",
+                     "--set", "eval_episodes=1", "--set", "agent.hidden_dims=[32,32]",
+                     "--threads", "1", "--run-dir", root, "--quiet"]) == 0  # fmt: skip
+    bc = Run.open(tmp_path / "hifun" / "bc")
+    assert bc.load_checkpoint()["bc_demos"] == 2
+    assert cli.main(["eval", str(run.dir), "--rows", str(bc.dir), "--trials", "1",
+                     "--perturb-trials", "0"]) == 0  # fmt: skip
     table = (run.dir / "eval" / "hifun_table.md").read_text()
-    assert "flat RLPD" in table and "scripted demonstrator" in table
+    assert "flat RLPD" in table and "BC on 2 scripted" in table
+    assert "scripted demonstrator" in table

@@ -63,6 +63,9 @@ def perturbations(task: str) -> list[tuple[str, ...]]:
 
 def row_name(run) -> str:
     cfg = run.cfg.learner
+    if cfg.bc_demos:
+        space = "arm + hand" if cfg.flat else "[Δx, α]"
+        return f"BC on {cfg.bc_demos} scripted demonstrations, {space} ({run.name})"
     if cfg.flat:
         return f"flat RLPD, arm + hand (HIL-SERL-like) ({run.name})"
     kind = "multi-head" if cfg.multi_head else "single-head"

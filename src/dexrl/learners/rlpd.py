@@ -75,6 +75,12 @@ class Config:
     and the same intervention interface (the corrector in the flat action space)."""
     multi_head: bool = True
     """False: one critic head trained on R_task + r_mod (the seed's "without multi-head")."""
+    bc_demos: int = 0
+    """The BC baseline when > 0: behaviour cloning alone (no RL, no critic) on this many
+    successful scripted demonstrations from the env's randomised starts (the seed: 200), in
+    the flat action space with ``flat=true`` (the seed's BC) or in [Δx, α]; ``bc_steps``
+    updates of the actor's MSE on the sampled action."""
+    bc_steps: int = 3000
     dmp_rollouts: int = 100
     dmp_weights: int = 10
     """DMP basis functions per dimension."""
@@ -119,6 +125,9 @@ class Config:
                      "intervene_steps", "eval_every", "eval_episodes", "checkpoint_every"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.bc_demos < 0 or self.bc_steps < 1:
+            raise ValueError(f"bc_demos must be >= 0 and bc_steps >= 1, got {self.bc_demos}, "
+                             f"{self.bc_steps}")  # fmt: skip
         if self.dmp_rollouts < 0 or self.pretrain_steps < 0:
             raise ValueError("dmp_rollouts and pretrain_steps must be >= 0")
         if self.multi_head and tuple(self.agent.heads) != ("nav", "mod"):
@@ -441,6 +450,8 @@ def train(run, args) -> int:
             raise ValueError(f"skill run '{cfg.skill_run}' is for '{skill['task']}', not "
                              f"'{cfg.task}'")  # fmt: skip
     env = make_env(run, skill or {})
+    if cfg.bc_demos > 0:
+        return train_bc(run, args, env)
     obs_dim, ad, flat = env.observation_space.shape[0], act_dim(cfg), cfg.flat
     acfg = cfg.agent_config()
     agent = RLPDAgent(obs_dim, ad, acfg, seed=run.seed)
@@ -554,6 +565,66 @@ def train(run, args) -> int:
     print(f"dexrl: {'interrupted; ' if interrupted else ''}saved {state['steps']} steps to "
           f"{run.checkpoint_path()}", flush=True)  # fmt: skip
     return 130 if interrupted else 0
+
+
+def train_bc(run, args, env) -> int:
+    """The BC baseline: ``bc_demos`` successful demonstrations, then ``bc_steps`` of BC (the
+    actor alone; the agent's BC term with no Q and no entropy), evaluated and checkpointed.
+    A run that has its checkpoint is done (BC has no online phase)."""
+    cfg: Config = run.cfg.learner
+    torch.set_num_threads(int(args.threads or 1))
+    torch.manual_seed(run.seed)
+    flat = cfg.flat
+    obs_dim, ad = env.observation_space.shape[0], act_dim(cfg)
+    agent = RLPDAgent(obs_dim, ad, cfg.agent_config(), seed=run.seed)
+    if run.checkpoint_path().is_file():
+        print(f"dexrl: {run.dir} is trained already (BC has no online phase)", flush=True)
+        return 0
+    t0 = time.time()
+    demos = ReplayBuffer(obs_dim, ad, 1, cfg.bc_demos * env.unwrapped.cfg.max_steps)
+    demo = hf.FlatDemonstrator() if flat else None
+    kept = tried = 0
+    while kept < cfg.bc_demos and tried < 3 * cfg.bc_demos:
+        obs, _ = env.reset(seed=6_000_000 + run.seed * 10_000 + tried)
+        tried += 1
+        if demo is not None:
+            demo.reset()
+        rows, info = [], {}
+        for _ in range(env.unwrapped.cfg.max_steps):
+            a = demo(env) if demo is not None else hf.demonstrator(env)
+            nobs, _, term, trunc, info = env.step(a)
+            rows.append((obs, to_agent(a, flat), nobs, term))
+            obs = nobs
+            if term or trunc:
+                break
+        if info.get("success"):
+            kept += 1
+            for o, a, n, t in rows:
+                demos.add(o, a, [0.0], n, t)
+    rng = np.random.default_rng(run.seed)
+    opt = agent.actor_opt
+    loss = math.nan
+    for _ in range(cfg.bc_steps):
+        batch = demos.sample(cfg.agent.batch_size, rng)
+        sample, _ = agent.actor.sample(batch["obs"], agent.generator)
+        bc = (sample - batch["action"]).pow(2).sum(-1).mean()
+        opt.zero_grad(set_to_none=True)
+        bc.backward()
+        opt.step()
+        loss = bc.item()
+    ev = evaluate(env, agent, cfg.eval_episodes, 2_000_000, flat)
+    run.metrics().log({"steps": 0, "episodes": 0, "bc_demos": kept, "bc_tried": tried,
+                       "bc_transitions": len(demos), "bc_loss": loss,
+                       **{f"eval/{k}": v for k, v in ev.items()},
+                       "time_s": time.time() - t0})  # fmt: skip
+    run.save_checkpoint({"agent": agent.state_dict(), "steps": 0, "episodes": 0,
+                         "warm": True, "bc_demos": kept})  # fmt: skip
+    env.close()
+    if not args.quiet:
+        print(f"dexrl: BC on {kept} successful demonstrations ({len(demos)} transitions, "
+              f"{tried} tried): evaluation success {ev['success_rate']:.2f}; saved "
+              f"{run.checkpoint_path()}", flush=True)  # fmt: skip
+    return 0
 
 
 def train_skill(run, args) -> int:
