@@ -65,7 +65,7 @@ PRESETS: dict[str, GraspConfig] = {"paper": GraspConfig(), "cpu": GraspConfig()}
 differ)."""
 
 
-def _look_at(pos, target) -> list[float]:
+def look_at(pos, target) -> list[float]:
     """MuJoCo camera ``xyaxes`` looking from ``pos`` at ``target`` (world z up)."""
     f = np.subtract(target, pos, dtype=float)
     f /= np.linalg.norm(f)
@@ -101,7 +101,7 @@ class GraspEnv(gym.Env):
         self.kinds = gs.scenario_objects(scenario)
         spec = gs.grasp_scene(gripper, scenario, self.cfg.scene)
         spec.worldbody.add_camera(name="view", pos=[1.25, -0.75, 0.75],
-                                  xyaxes=_look_at((1.25, -0.75, 0.75), (0.45, 0.0, 0.05)))  # fmt: skip
+                                  xyaxes=look_at((1.25, -0.75, 0.75), (0.45, 0.0, 0.05)))  # fmt: skip
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.primitive = gp.GraspPrimitive(self.model, gripper, len(self.kinds),

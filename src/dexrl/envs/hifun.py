@@ -32,6 +32,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from dexrl.envs.grasp import look_at
 from dexrl.models import hifun_scene as hs
 from dexrl.tasks import hifun as hf
 
@@ -43,14 +44,6 @@ ROT_SCALE = 0.2
 """rad per unit of the rotation error in the observation."""
 HANDS = {"sharpa_wave": "Menagerie Sharpa Wave (right), 22 joints"}
 """The hands HiFun's scene is built with (``--hand``)."""
-
-
-def _look_at(pos, target) -> list[float]:
-    f = np.subtract(target, pos, dtype=float)
-    f /= np.linalg.norm(f)
-    x = np.cross(f, (0.0, 0.0, 1.0))
-    x /= np.linalg.norm(x)
-    return [*x.tolist(), *np.cross(x, f).tolist()]
 
 
 class HiFunEnv(gym.Env):
@@ -86,7 +79,7 @@ class HiFunEnv(gym.Env):
         self.cfg, self.task, self.render_mode = cfg, task, render_mode
         spec = hs.hifun_scene(task, cfg.scene)
         spec.worldbody.add_camera(name="view", pos=[1.2, -0.7, 0.7],
-                                  xyaxes=_look_at((1.2, -0.7, 0.7), (0.5, 0.0, 0.15)))  # fmt: skip
+                                  xyaxes=look_at((1.2, -0.7, 0.7), (0.5, 0.0, 0.15)))  # fmt: skip
         self.model = m = spec.compile()
         self.data = mujoco.MjData(m)
         self.arm = hf.ArmController(cfg)

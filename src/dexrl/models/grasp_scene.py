@@ -216,7 +216,8 @@ def _add_object(spec: mujoco.MjSpec, i: int, kind: str, cfg: GraspSceneConfig) -
         raise ValueError(f"unknown object kind '{kind}'; valid: {', '.join(OBJECT_KINDS)}")
 
 
-def _load(name: str) -> mujoco.MjSpec:
+def load_spec(name: str) -> mujoco.MjSpec:
+    """The MjSpec of Menagerie model ``name`` with absolute asset paths (attachable)."""
     from dexrl.models import menagerie_files
 
     spec = mujoco.MjSpec.from_file(str(menagerie_files.model_xml(name)))
@@ -229,8 +230,8 @@ def _load(name: str) -> mujoco.MjSpec:
 def arm_with_gripper(gripper: Gripper, option: mujoco.MjOption | None = None) -> mujoco.MjSpec:
     """The UR5e with ``gripper`` on its wrist (prefix ``gripper/``) and the ``pinch`` site; the
     gripper's physics options give way to the scene's (no attach warning)."""
-    arm = _load("universal_robots_ur5e")
-    hand = _load(gripper.model)
+    arm = load_spec("universal_robots_ur5e")
+    hand = load_spec(gripper.model)
     if option is None:
         option = mujoco.MjSpec().option
         option.timestep = 0.002

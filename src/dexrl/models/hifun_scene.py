@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from dexrl.models.grasp_scene import load_spec
+
 TASKS = ("trigger-press", "unscrew", "slot-retrieve")
 ARM_JOINTS = tuple(f"fr3_joint{i}" for i in range(1, 8))
 HAND_PREFIX = "hand/"
@@ -67,21 +69,12 @@ class HiFunSceneConfig:
                 raise ValueError(f"HiFunSceneConfig.{name} must be a finite number > 0, got {v}")
 
 
-def _load(name: str) -> mujoco.MjSpec:
-    from dexrl.models import menagerie_files
-    from dexrl.models.scenes import _absolute_asset_files
-
-    spec = mujoco.MjSpec.from_file(str(menagerie_files.model_xml(name)))
-    _absolute_asset_files(spec)
-    return spec
-
-
 def arm_with_hand(timestep: float = 0.002) -> mujoco.MjSpec:
     """The FR3 with the Sharpa Wave right hand on its flange (prefix ``hand/``), a ``grip``
     site and a touch sensor per fingertip, gravity-compensated; the hand's physics options
     are the scene's. (Call it before adding the fixture: every body it holds is
     compensated.)"""
-    arm, hand = _load("franka_fr3"), _load("sharpa_wave")
+    arm, hand = load_spec("franka_fr3"), load_spec("sharpa_wave")
     for spec in (arm, hand):
         spec.option.timestep = timestep
         spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
