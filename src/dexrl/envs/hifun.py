@@ -232,7 +232,8 @@ class HiFunEnv(gym.Env):
         self.active_steps = self.active_steps + 1 if activated else 0
         self.skill_step += int(activated)
         theta_skill = np.asarray(self.skill(self.skill_step, self.skill_obs()))
-        d.ctrl[:7] = self.arm.target(self.arm_q(), a[:3] * cfg.pos_step, a[3:6] * cfg.rot_step)
+        d.ctrl[:7] = self.arm.target(self.arm_q(), self.grip_pos(), a[:3] * cfg.pos_step,
+                                     a[3:6] * cfg.rot_step)  # fmt: skip
         d.ctrl[7:] = self.alpha * theta_skill + (1.0 - self.alpha) * self.theta_reset
         if self.steps == self.displace_at and not activated:
             ang = self.np_random.uniform(0, 2 * math.pi)

@@ -544,7 +544,6 @@ def train(run, args) -> int:
                     obs, _ = env.reset(seed=run.seed * 7919 + state["episodes"])
                     corrector.reset()
                     errors, ep_int, ep_steps, take_over = [], 0, 0, 0
-                    del e
                 if state["steps"] % cfg.eval_every == 0:
                     ev = evaluate(env_eval, agent, cfg.eval_episodes, 2_000_000, flat)
                     metrics.log({"steps": state["steps"], "episodes": state["episodes"],

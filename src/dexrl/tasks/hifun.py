@@ -174,12 +174,13 @@ class ArmController:
             self.conf.integrate_inplace(v, 0.05)
         return self.conf.q[:7].copy()
 
-    def target(self, arm_q: np.ndarray, dp: np.ndarray, dw: np.ndarray) -> np.ndarray:
+    def target(self, arm_q: np.ndarray, p_meas: np.ndarray, dp: np.ndarray,
+               dw: np.ndarray) -> np.ndarray:  # fmt: skip
         """Advance the commanded pose by (dp, dw) (world frame, about the grip site), keep it in
-        the workspace, near the measured pose and within ``max_tilt`` of the working rotation,
+        the workspace, near the measured grip position ``p_meas`` (the simulator's, so that no
+        second kinematics pass runs per step) and within ``max_tilt`` of the working rotation,
         and return the joint targets."""
         cfg = self.cfg
-        p_meas, _ = self.measure(arm_q)
         pos = np.clip(self.pos + dp, cfg.workspace_lo, cfg.workspace_hi)
         lead = pos - p_meas
         n = np.linalg.norm(lead)
@@ -300,10 +301,11 @@ class ScriptedSkill:
     which squeezes past the contact where kinesthetic replay of the measured angles does not."""
 
     def __init__(self, model: mujoco.MjModel, task: str) -> None:
-        self.theta = scripted_reference(model, task, CLOSE_STEPS[task] + 1)
+        theta = scripted_reference(model, task, CLOSE_STEPS[task] + 1)
+        self.ref = Reference(task, theta, np.zeros(len(hs.FINGERTIPS)), ())
 
     def __call__(self, k: int, obs: np.ndarray) -> np.ndarray:
-        return self.theta[min(max(k, 0), len(self.theta) - 1)]
+        return self.ref.at(k)
 
 
 # --------------------------------------------------------------------------- demonstrator
@@ -320,30 +322,34 @@ class DemoConfig:
     lift_speed: float = 1.0
     turn_speed: float = 1.0
     """Action magnitudes of the arm motion (× pos_step, × rot_step)."""
-    noise: float = 0.0
-    """Std of Gaussian noise on its approach actions (diverse demonstrations)."""
 
 
-def demonstrator(env, cfg: DemoConfig | None = None, rng: np.random.Generator | None = None):
+def approach(e, cfg: DemoConfig) -> np.ndarray | None:
+    """The demonstrator's Δx [6] toward the grip target of HiFunEnv ``e``, or None once the
+    grip site is there (within ``activate_within`` and 0.05 rad)."""
+    c = e.cfg
+    err_p = e.grip_target_pos() - e.grip_pos()
+    err_w = so3_log(e.grip_target_rot() @ e.grip_rot().T)
+    if np.linalg.norm(err_p) <= cfg.activate_within and np.linalg.norm(err_w) <= 0.05:
+        return None
+    return np.clip(np.concatenate((cfg.gain * err_p / c.pos_step, cfg.gain * err_w / c.rot_step)),
+                   -1, 1)  # fmt: skip
+
+
+def demonstrator(env, cfg: DemoConfig | None = None) -> np.ndarray:
     """The scripted human's action for ``env`` (a :class:`dexrl.envs.hifun.HiFunEnv`) now:
     [Δp, Δω, α] in the env's action space. Privileged: it reads the grip target."""
     cfg = cfg or DemoConfig()
     e = env.unwrapped
-    c = e.cfg
-    err_p = e.grip_target_pos() - e.grip_pos()
-    err_w = so3_log(e.grip_target_rot() @ e.grip_rot().T)
     a = np.zeros(7)
     k = e.active_steps
     close = CLOSE_STEPS[e.task]
     # approach (with the hand open) until the grip site is at its target, unless a skill that
     # was activated there is under way (after a premature activation it approaches first)
     mine = k > 0 and e.last_activation_error <= cfg.activate_within + 0.005
-    if not mine and (np.linalg.norm(err_p) > cfg.activate_within or np.linalg.norm(err_w) > 0.05):
-        a[:3] = cfg.gain * err_p / c.pos_step
-        a[3:6] = cfg.gain * err_w / c.rot_step
-        if cfg.noise and rng is not None:
-            a[:6] += rng.normal(0.0, cfg.noise, 6)
-        a[:6] = np.clip(a[:6], -1, 1)
+    step = None if mine else approach(e, cfg)
+    if step is not None:
+        a[:6] = step
         return a
     a[6] = 1.0
     if k < close + cfg.settle_steps:
@@ -385,17 +391,12 @@ class FlatDemonstrator:
 
     def __call__(self, env) -> np.ndarray:
         e = env.unwrapped
-        c, cfg = e.coord.cfg, self.cfg
-        coord = e.coord
-        err_p = coord.grip_target_pos() - coord.grip_pos()
-        err_w = so3_log(coord.grip_target_rot() @ coord.grip_rot().T)
-        a = np.zeros(6)
-        if self.k == 0 and (np.linalg.norm(err_p) > cfg.activate_within
-                            or np.linalg.norm(err_w) > 0.05):  # fmt: skip
-            a[:3] = np.clip(cfg.gain * err_p / c.pos_step, -1, 1)
-            a[3:6] = np.clip(cfg.gain * err_w / c.rot_step, -1, 1)
+        coord, cfg = e.coord, self.cfg
+        a = approach(coord, cfg) if self.k == 0 else None
+        if a is not None:
             theta = coord.theta_reset
         else:
+            a = np.zeros(6)
             self.k += 1
             theta = coord.ref.at(self.k)
             if self.k >= CLOSE_STEPS[coord.task] + cfg.settle_steps:
