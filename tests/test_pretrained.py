@@ -209,47 +209,36 @@ def test_the_shipped_grasping_policy_picks_an_object():
     assert wins >= 2, info
 
 
-@_menagerie("franka_fr3", "sharpa_wave")
-def test_the_shipped_hifun_policy_presses_the_trigger():
-    policy = pretrained.load("hifun/trigger-press")
-    assert policy.task == "hifun" and policy.hand == "sharpa_wave" and policy.action_dim == 7
+def _hifun_episodes(policy, seeds) -> list[dict]:
+    """The last ``info`` of one episode of a shipped HiFun policy per seed."""
     env = policy.make_env()
-    wins = 0
-    for seed in (10_000, 10_001):
+    out = []
+    for seed in seeds:
         obs, info = env.reset(seed=seed)
         for _ in range(env.unwrapped.cfg.max_steps):
             obs, reward, terminated, truncated, info = env.step(policy.act(obs))
             if terminated or truncated:
                 break
-        wins += int(info["success"])
+        out.append(info)
     env.close()
-    assert wins == 2, info
+    return out
+
+
+@_menagerie("franka_fr3", "sharpa_wave")
+def test_the_shipped_hifun_policy_presses_the_trigger():
+    policy = pretrained.load("hifun/trigger-press")
+    assert policy.task == "hifun" and policy.hand == "sharpa_wave" and policy.action_dim == 7
+    infos = _hifun_episodes(policy, (10_000, 10_001))
+    assert all(i["success"] for i in infos), infos
 
 
 @_menagerie("franka_fr3", "sharpa_wave")
 def test_the_shipped_hifun_policy_pulls_the_handle_out():
-    policy = pretrained.load("hifun/slot-retrieve")
-    env = policy.make_env()
-    obs, info = env.reset(seed=10_002)
-    for _ in range(env.unwrapped.cfg.max_steps):
-        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-        if terminated or truncated:
-            break
-    env.close()
+    (info,) = _hifun_episodes(pretrained.load("hifun/slot-retrieve"), (10_002,))
     assert info["success"] and info["part"] >= 0.12, info
 
 
 @_menagerie("franka_fr3", "sharpa_wave")
 def test_the_shipped_hifun_policy_turns_the_chuck():
-    policy = pretrained.load("hifun/unscrew")
-    env = policy.make_env()
-    wins = 0
-    for seed in (10_000, 10_001, 10_002):
-        obs, info = env.reset(seed=seed)
-        for _ in range(env.unwrapped.cfg.max_steps):
-            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-            if terminated or truncated:
-                break
-        wins += int(info["success"])
-    env.close()
-    assert wins >= 2, info
+    infos = _hifun_episodes(pretrained.load("hifun/unscrew"), (10_000, 10_001, 10_002))
+    assert sum(i["success"] for i in infos) >= 2, infos
