@@ -15,12 +15,17 @@ from dexrl import config as config_mod
 from dexrl import registry
 from dexrl.envs.core import END_REASONS, EndReason
 
-HAND = "shadow-like"  # every task runs on the procedural Shadow geometry
+HAND = "shadow-like"  # every task runs on the procedural Shadow geometry, except
+TASK_HANDS = {"visual-reorient": "three-finger"}  # the D'Claw-like hands of Visual Dexterity
 BATCH_TASKS = [n for n in registry.names() if registry.get(n).batch]
 
 
+def _hand(task: str) -> str:
+    return TASK_HANDS.get(task, HAND)
+
+
 def _roll(task: str, seed: int, steps: int = 6, n: int = 3):
-    env = registry.make_env(task, n, HAND, seed=seed, nthread=1)
+    env = registry.make_env(task, n, _hand(task), seed=seed, nthread=1)
     g = torch.Generator().manual_seed(7)
     out = []
     for _ in range(steps):
@@ -67,11 +72,11 @@ def test_every_task_has_gymnasium_env_and_vector_env(task):
     from gymnasium.utils.env_checker import check_env
 
     entry = registry.get(task)
-    env = gym.make(entry.env_id, hand=HAND)
+    env = gym.make(entry.env_id, hand=_hand(task))
     check_env(env.unwrapped, skip_render_check=True)
     env.close()
     venv = gym.make_vec(entry.env_id, num_envs=4, vectorization_mode="vector_entry_point",
-                        hand=HAND)  # fmt: skip
+                        hand=_hand(task))  # fmt: skip
     obs, _ = venv.reset(seed=0)
     obs, reward, terminated, truncated, info = venv.step(venv.action_space.sample())
     assert obs["policy"].shape[0] == 4 and reward.shape == (4,) and "end_reason" in info

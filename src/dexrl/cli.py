@@ -1,5 +1,5 @@
 """The ``dexrl`` command line: ``train | eval | plot | play | export`` (dispatched through the
-task registry by :mod:`dexrl.verbs`), ``models`` and ``bench``."""
+task registry by :mod:`dexrl.verbs`), ``models``, ``objects``, ``sysid`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -11,6 +11,18 @@ def _models(argv: list[str]) -> int:
     from dexrl.models import cli_models
 
     return cli_models.main(argv)
+
+
+def _objects(argv: list[str]) -> int:
+    from dexrl.models import cli_objects
+
+    return cli_objects.main(argv)
+
+
+def _sysid(argv: list[str]) -> int:
+    from dexrl import sysid
+
+    return sysid.main(argv)
 
 
 def _bench(argv: list[str]) -> int:
@@ -26,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         description="Train, evaluate and compare dexterous-hand policies in MuJoCo.",
     )
     parser.add_argument(
-        "command", choices=["train", "eval", "plot", "play", "export", "models", "bench"]
+        "command",
+        choices=["train", "eval", "plot", "play", "export", "models", "objects", "sysid", "bench"],
     )
     parser.add_argument("rest", nargs=argparse.REMAINDER)
     if not argv or argv[0] in ("-h", "--help"):
@@ -36,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     rest = argv[1:]
     if ns.command == "models":
         return _models(rest)
+    if ns.command == "objects":
+        return _objects(rest)
+    if ns.command == "sysid":
+        return _sysid(rest)
     if ns.command == "bench":
         return _bench(rest)
     from dexrl import verbs

@@ -117,6 +117,19 @@ register(
         description="continuous in-hand cube rotation about the palm normal (docs/tasks/rotate-z.md)",
     )
 )
+register(
+    TaskEntry(
+        name="visual-reorient",
+        env_id="dexrl/VisualReorient-v0",
+        task="dexrl.tasks.visual_reorient:VisualReorientTask",
+        config="dexrl.tasks.visual_reorient:VisualReorientConfig",
+        presets="dexrl.tasks.visual_reorient:PRESETS",
+        learner="rsl-ppo",
+        evaluation="dexrl.eval.visual_reorient_cli",
+        default_hand="three-finger",
+        description="Visual Dexterity: a downward-facing 3- or 4-finger hand reorients many objects (docs/tasks/visual-dexterity.md)",
+    )
+)
 
 
 def names() -> list[str]:

@@ -25,6 +25,7 @@ synchronisation per step). The rsl_rl ``VecEnv`` and the Gymnasium ``Env`` / ``V
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import mujoco
@@ -165,6 +166,10 @@ class BatchEnv:
     def step(self, actions):
         a = self.check_action(actions)
         self.sim.ctrl[:] = self.task.action_to_ctrl(a).to(self.sim.ctrl.dtype)
+        xfrc = getattr(self.task, "xfrc", None)
+        if xfrc is not None:  # external wrenches (perturbation forces), [N, 6] per body
+            for bid, wrench in xfrc().items():
+                self.sim.xfrc_applied[:, bid] = wrench.to(self.sim.xfrc_applied.dtype)
         unstable = self.sim.step(self.substeps).to(self.device)
         state = self.state()  # read once: evaluate, then the observation, come from it
         result = self.task.evaluate(state, self.generator)
@@ -209,7 +214,11 @@ class BatchEnv:
         """An RGB frame [H, W, 3] of world ``world`` (offscreen; set MUJOCO_GL=egl headless)."""
         data = self.sim.get_data(world)
         if getattr(self, "_renderer", None) is None:
-            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+            self._render_model = copy.copy(self.model)  # per-world model fields go in here
+            self._renderer = mujoco.Renderer(self._render_model, height=height, width=width)
+        model = self.sim.get_model(world, out=self._render_model)
+        if model is not self._render_model and model is not self.model:
+            raise RuntimeError("the backend returned a model the renderer does not hold")
         self._renderer.update_scene(data, camera=camera)
         return self._renderer.render()
 

@@ -30,6 +30,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from dexrl.models import dclaw as _dclaw
 from dexrl.models.anatomy import FINGER_JOINTS, FINGERS, JOINTS, PALM, PALM_SITE
 from dexrl.models.doa import (
     PRESET_TABLES,
@@ -184,6 +185,9 @@ def get(name: str) -> HandSpec:
 
 for _name, _table in PRESET_TABLES.items():
     register(_name, (lambda t=_table: _procedural_spec(parse_table(t))))
+# the downward-facing D'Claw-like hands of Visual Dexterity (docs/tasks/visual-dexterity.md)
+for _n, _dname in ((3, "three-finger"), (4, "four-finger")):
+    register(_dname, (lambda n=_n: _dclaw.hand_spec(n)))
 
 
 def palm_pose(spec: mujoco.MjSpec, site: str = PALM_SITE) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ import torch
 class Sim(ABC):
     """N worlds of one model. Arrays are torch tensors, batch dimension first.
 
-    State views (``qpos``, ``qvel``, ``ctrl``, ``mocap_pos``, ``mocap_quat``) are live and
+    State views (``qpos``, ``qvel``, ``ctrl``, ``mocap_pos``, ``mocap_quat``, ``xfrc_applied``) are live and
     writable; derived views (``site_xpos``, ``site_xmat``, ``xpos``, ``xquat``,
     ``sensordata``) are refreshed by every call and, as with ``mj_step``, describe the state
     before the last substep of a :meth:`step`.
@@ -26,6 +26,9 @@ class Sim(ABC):
     ctrl: torch.Tensor
     mocap_pos: torch.Tensor
     mocap_quat: torch.Tensor
+    xfrc_applied: torch.Tensor
+    """[N, nbody, 6] Cartesian force and torque applied to each body (world frame), writable;
+    cleared by :meth:`reset`."""
     xpos: torch.Tensor
     xquat: torch.Tensor
     site_xpos: torch.Tensor
@@ -47,6 +50,28 @@ class Sim(ABC):
     @abstractmethod
     def forward(self, ids: torch.Tensor | None = None) -> None:
         """Recompute derived quantities of rows ``ids`` (all if None) from their state."""
+
+    def model_field(self, name: str) -> torch.Tensor:
+        """A live, writable [N, ...] view of MjModel field ``name`` with a value per world
+        (domain randomisation, system identification, per-world objects). MjOption fields are
+        named ``opt.<name>``. Writes take effect at the next step; after a field that
+        ``mj_setConst`` reads (masses, armature), call :meth:`set_const`."""
+        raise NotImplementedError(
+            f"the {type(self).__name__} backend has no per-world model fields; use backend='cpu'"
+        )
+
+    def set_const(self, ids: torch.Tensor | None = None) -> None:
+        """Recompute the constants derived from per-world model fields (``mj_setConst``) of
+        rows ``ids`` (all if None)."""
+        raise NotImplementedError(
+            f"the {type(self).__name__} backend has no per-world model fields; use backend='cpu'"
+        )
+
+    def get_model(self, world: int, out: mujoco.MjModel | None = None) -> mujoco.MjModel:
+        """World ``world``'s model, with its per-world fields (for rendering, mj_ functions):
+        written into ``out`` (a model of the same sizes) when given, else a copy; the shared
+        model itself where no field is per-world."""
+        return self.model
 
     def name2id(self, objtype: mujoco.mjtObj, name: str) -> int:
         i = mujoco.mj_name2id(self.model, objtype, name)

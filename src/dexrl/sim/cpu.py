@@ -18,7 +18,7 @@ import torch
 from dexrl.sim.base import Sim
 
 _T0 = 1.0  # start time of every world; an automatic MuJoCo reset sets time to 0
-_STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "act")
+_STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "act", "xfrc_applied")
 _DERIVED = ("xpos", "xquat", "site_xpos", "site_xmat", "sensordata")
 
 
@@ -50,6 +50,7 @@ class CpuSim(Sim):
         self.batch.reset()
         self._time_np[:] = _T0
         self.unstable_count = 0
+        self._fields: dict[str, torch.Tensor] = {}
 
     def step(self, nstep: int) -> torch.Tensor:
         # mj_step resets a world whose accelerations blow up (and warns), setting its time to
@@ -85,5 +86,25 @@ class CpuSim(Sim):
     def get_data(self, world: int) -> mujoco.MjData:
         """World ``world`` as an MjData with derived fields computed (for rendering)."""
         data = self.batch.get_data(world)
-        mujoco.mj_forward(self.model, data)
+        mujoco.mj_forward(self.get_model(world), data)
         return data
+
+    def model_field(self, name: str) -> torch.Tensor:
+        """``mujoco.batch.Batch.expand``: the field becomes per-world on first use (zero-copy
+        torch view of the batch's live array)."""
+        if name not in self._fields:
+            if name not in mujoco.batch.MODEL_FIELDS:
+                raise KeyError(f"MjModel has no field {name!r} (see mujoco.batch.MODEL_FIELDS)")
+            self._fields[name] = torch.from_numpy(self.batch.expand(name))
+        return self._fields[name]
+
+    def set_const(self, ids: torch.Tensor | None = None) -> None:
+        if ids is None:
+            self.batch.set_const()
+        else:
+            self.batch.set_const(np.asarray(ids, dtype=np.int32).reshape(-1))
+
+    def get_model(self, world: int, out: mujoco.MjModel | None = None) -> mujoco.MjModel:
+        if not self._fields:
+            return self.model
+        return self.batch.get_model(int(world), out)

@@ -39,7 +39,7 @@ import warp as wp
 from dexrl.sim.base import Sim
 
 _T0 = 1.0  # start time of every world, as in the cpu backend
-_STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "act")
+_STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "act", "xfrc_applied")
 _DERIVED = ("xpos", "xquat", "site_xpos", "site_xmat", "sensordata")
 # per-world overflows: that world was stepped with constraint rows dropped
 _WORLD_OVERFLOW = int(mjw.OverflowType.NEFC | mjw.OverflowType.NJMAX_NNZ)

@@ -1,0 +1,229 @@
+"""``dexrl eval | plot | play`` for visual-reorient runs and shipped policies
+(docs/tasks/visual-dexterity.md "Evaluation").
+
+``dexrl eval RUN`` runs the protocol: seeds 42, 663, 9049 × ``--episodes`` (default 20)
+episodes each, on the run's hand, setting and task config, with the objects of
+``--objects`` (default: the run's split; ``held-out`` for the generalisation figure). Per
+episode it records whether the first target was reached (the paper's success: an orientation
+error below 0.4 rad; with a ``done`` action, the error when the policy says done), the time
+to that success, the targets reached in all, the end (drop, timeout, declared done, time
+limit), the final error and the object. It reports the success rate, the median time to
+success (s), targets per episode, drops per 100 episodes, and the same per object, for the
+trained policy or (``--policy random|zero``) a baseline. Results go to
+``RUN/eval/POLICY[-OBJECTS].{md,json}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dexrl.eval import play
+from dexrl.pretrained import eval_task_config, open_target
+from dexrl.runtime import CheckpointError, atomic_write_text
+
+SEEDS = (42, 663, 9049)
+EPISODES = 20
+CURVES = (
+    ("reward", "mean reward per step"),
+    ("metrics/angle_to_target", "angle to target (rad)"),
+    ("final/consecutive_successes", "targets reached per episode"),
+    ("metrics/tips_touching", "fingertips touching the object"),
+    ("ended_by_drop", "share of ended episodes that dropped"),
+)
+"""Training curves (``metrics.csv`` keys → axis label)."""
+
+
+def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
+    """Roll ``actor`` in ``env`` (an rsl_rl VecEnv of the task) until each env ended its quota
+    of episodes → per-episode arrays: ``success`` (the first target reached, or declared done
+    within tolerance), ``time_to_success`` (s, NaN without one), ``targets`` (reached in all),
+    ``final_angle`` (rad), ``end_reason``, ``episode_steps`` and ``object_id``."""
+    n = env.num_envs
+    task = env.task
+    quota = torch.full((n,), episodes // n, dtype=torch.long)
+    quota[: episodes % n] += 1
+    count = torch.zeros(n, dtype=torch.long)
+    first = torch.full((n,), -1, dtype=torch.long)
+    keys = ("success", "time_to_success", "targets", "final_angle", "end_reason",
+            "episode_steps", "object_id")  # fmt: skip
+    out: dict[str, list] = {k: [] for k in keys}
+    actor.reset(None)
+    obs = env.get_observations()
+    steps = torch.zeros(n, dtype=torch.long)
+    while (count < quota).any():
+        active = count < quota
+        obj = task.shape.clone()
+        with torch.inference_mode():
+            obs, _, done, ex = env.step(actor(obs))
+        steps += 1
+        m = ex["final_metrics"] if "final_metrics" in ex else ex["metrics"]
+        hit = (m["targets_reached"] > 0) & (first < 0)
+        first[hit] = steps[hit]
+        ended = (done & active).nonzero().flatten()
+        if ended.numel():
+            fm = ex["final_metrics"]
+            t = first[ended].double()
+            out["success"].append((t >= 0).double())
+            out["time_to_success"].append(torch.where(t >= 0, t * env.control_dt, np.nan))
+            out["targets"].append(fm["consecutive_successes"][ended].double())
+            out["final_angle"].append(fm["angle_to_target"][ended].double())
+            out["end_reason"].append(ex["end_reason"][ended].long())
+            out["episode_steps"].append(ex["final_episode_length"][ended].double())
+            out["object_id"].append(obj[ended].long())
+            count[ended] += 1
+        first[done] = -1
+        steps[done] = 0
+        with torch.inference_mode():
+            actor.reset(done)
+    return {k: torch.cat(v).numpy() for k, v in out.items()}
+
+
+def summarise(ep: dict[str, np.ndarray]) -> dict:
+    r = ep["end_reason"]
+    e = max(1, len(r))
+    t = ep["time_to_success"]
+    t = t[np.isfinite(t)]
+    return {
+        "episodes": int(len(r)),
+        "success": float(np.mean(ep["success"])) if len(r) else 0.0,
+        "median_time_to_success": float(np.median(t)) if len(t) else float("nan"),
+        "targets": float(np.mean(ep["targets"])) if len(r) else 0.0,
+        "final_angle": float(np.mean(ep["final_angle"])) if len(r) else float("nan"),
+        "drops_per_100": 100.0 * int((r == 1).sum()) / e,
+        "timeouts_per_100": 100.0 * int((r == 2).sum()) / e,
+        "episode_steps": float(np.mean(ep["episode_steps"])) if len(r) else 0.0,
+    }
+
+
+def evaluate(make_env: Callable[[int], object], make_actor: Callable[[object, int], object], *,
+             seeds=SEEDS, episodes: int = EPISODES, names=(), progress: bool = True) -> dict:  # fmt: skip
+    """Per seed, ``episodes`` episodes → ``{"seeds": [row…], "all": row, "objects": {name:
+    row}}`` (``all`` and ``objects`` pool every seed)."""
+    rows, pooled = [], []
+    for s in seeds:
+        torch.manual_seed(s)
+        env = make_env(int(s))
+        ep = run_episodes(env, make_actor(env, int(s)), episodes)
+        env.close()
+        row = {"seed": int(s), **summarise(ep)}
+        rows.append(row)
+        pooled.append(ep)
+        if progress:
+            print(f"  seed {s}: {row['episodes']} episodes, success {row['success']:.2f}, "
+                  f"targets {row['targets']:.2f}, drops/100 {row['drops_per_100']:.1f}",
+                  flush=True)  # fmt: skip
+    merged = {k: np.concatenate([e[k] for e in pooled]) for k in pooled[0]}
+    per_object = {}
+    for oid in np.unique(merged["object_id"]):
+        sel = merged["object_id"] == oid
+        name = names[int(oid)] if int(oid) < len(names) else str(int(oid))
+        per_object[name] = summarise({k: v[sel] for k, v in merged.items()})
+    return {"seeds": rows, "all": {"seed": "all", **summarise(merged)}, "objects": per_object}
+
+
+def markdown_table(result: dict, title: str = "") -> str:
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| seed | episodes | success (< 0.4 rad) | median time to success (s) | "
+              "targets / episode | final error (rad) | drops / 100 | timeouts / 100 |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in [*result["seeds"], result["all"]]:
+        lines.append(
+            f"| {r['seed']} | {r['episodes']} | {r['success']:.2f} | "
+            f"{r['median_time_to_success']:.2f} | {r['targets']:.2f} | {r['final_angle']:.2f} | "
+            f"{r['drops_per_100']:.1f} | {r['timeouts_per_100']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: int = EPISODES,
+                 num_envs: int = 20, threads: int | None = None, checkpoint: str | None = None,
+                 objects: str | None = None) -> dict:  # fmt: skip
+    """The protocol on a run or shipped policy (or a baseline on its hand and config)."""
+    from dexrl.learners import rsl_ppo
+    from dexrl.models import objects as objects_mod
+
+    threads = threads or os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    run, out_dir = open_target(target)
+    task_cfg = eval_task_config(run.cfg.task)
+    if objects is not None:
+        task_cfg = replace(task_cfg, objects=objects)  # the config refuses unknown splits
+    n = max(1, min(num_envs, episodes))
+    split = task_cfg.objects
+    print(f"dexrl: evaluating {policy} policy of {target} on {split} objects ({episodes} "
+          f"episodes × seeds {list(seeds)})")  # fmt: skip
+    names = [s.name for s in objects_mod.objects("all", seed=task_cfg.scene.object_seed)]
+    result = evaluate(
+        lambda s: rsl_ppo.make_env(run, n, s, threads=threads, task_cfg=task_cfg),
+        lambda env, s: play.make_actor(run, policy, env, s, checkpoint),
+        seeds=seeds,
+        episodes=episodes,
+        names=names,
+    )
+    title = (f"visual-reorient, {run.hand}, {task_cfg.scene.setting}, {split} objects, "
+             f"{policy} policy")  # fmt: skip
+    result.update(policy=policy, hand=run.hand, objects=split, target=str(target),
+                  setting=task_cfg.scene.setting)  # fmt: skip
+    name = policy if objects is None else f"{policy}-{split}"
+    out = out_dir / "eval"
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / f"{name}.md", markdown_table(result, title))
+    atomic_write_text(out / f"{name}.json", json.dumps(result, indent=2))
+    print(markdown_table(result, title))
+    print(f"dexrl: results in {out / (name + '.md')} and {out / (name + '.json')}")
+    return result
+
+
+def eval_main(target: str, argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="dexrl eval RUN", description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=EPISODES, help="episodes per seed")
+    p.add_argument("--seeds", default="42,663,9049", help="comma-separated seeds")
+    p.add_argument("--num-envs", type=int, default=20, help="episodes run in parallel")
+    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
+    p.add_argument("--objects", default=None, choices=["train", "held-out", "symmetric", "all"],
+                   help="object split (default: the run's)")  # fmt: skip
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: latest)")
+    p.add_argument("--threads", type=int, default=None)
+    args = p.parse_args(argv)
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        print(f"dexrl eval: --seeds must be integers, got {args.seeds!r}", file=sys.stderr)
+        return 2
+    if not seeds or args.episodes < 1 or args.num_envs < 1:
+        print("dexrl eval: give seeds, and --episodes and --num-envs >= 1", file=sys.stderr)
+        return 2
+    try:
+        evaluate_run(target, args.policy, seeds, args.episodes, args.num_envs, args.threads,
+                     args.checkpoint, args.objects)  # fmt: skip
+    except CheckpointError as e:
+        print(f"dexrl eval: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def plot_main(run_dirs: list[str], argv: list[str]) -> int:
+    from dexrl.eval import plots
+
+    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="training curves")
+    p.add_argument("--out", default=None, help="folder for PNGs (default: FIRST_RUN/plots)")
+    args = p.parse_args(argv)
+    out = Path(args.out) if args.out else Path(run_dirs[0]) / "plots"
+    for w in plots.training_curves(run_dirs, out, curves=CURVES):
+        print(f"dexrl: wrote {w}")
+    return 0
+
+
+def play_main(target: str, argv: list[str]) -> int:
+    """``dexrl play``: a video of one world, ending with the targets its last episode reached."""
+    return play.play_main(target, argv, metric="consecutive_successes",
+                          label="targets reached in the last episode", default_steps=240)  # fmt: skip

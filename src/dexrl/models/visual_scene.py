@@ -1,0 +1,190 @@
+"""The Visual Dexterity scene: a downward-facing hand over a table (or in the air), one object
+body whose shape is chosen per world, a target marker and a depth camera.
+
+Every shape of the object set (:mod:`dexrl.models.objects`) is compiled into the model as mesh
+assets, and the object body carries :data:`~dexrl.models.objects.MAX_PARTS` mesh geoms
+(``object_slot0`` …, :func:`dexrl.models.objects.add_object_slots`). Which
+shape a world holds is a matter of per-world model fields (``geom_dataid``, the geoms' frames,
+bounds and contact flags, the body's mass and inertia), written by the task through
+:meth:`dexrl.sim.base.Sim.model_field` when a world is reset: one model, one batch, any mix of
+objects, and no recompilation (docs/tasks/visual-dexterity.md §2). The target marker is a
+mocap body with visual copies of the same geoms.
+
+World frame: the table top is z = 0, the hand's centre is above the origin, the palm plate's
+face ``hand_height`` above the table, its palm normal (the hand frame's +z) pointing down.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from dexrl.models import objects as objects_mod
+from dexrl.models.hands import HandSpec
+from dexrl.models.scenes import attach_hand
+
+SETTINGS = ("table", "air")
+OBJECT_BODY = "object"
+TARGET_BODY = "target"
+SUPPORT_BODY = "support"
+TABLE_GEOM = "table"
+CAMERA = "depth"
+OBJECT_PREFIX = "object_"
+"""Prefix of the object's mesh assets and geom slots (``object_slot0`` …)."""
+
+
+@dataclass(frozen=True)
+class VisualSceneConfig:
+    """Scene parameters (docs/tasks/visual-dexterity.md §1)."""
+
+    setting: str = "table"
+    """"table": the object rests on a table under the hand (extrinsic dexterity); "air": no
+    table, the object starts on a support that is withdrawn after ``support_steps`` control
+    steps (the task moves it), so that the hand must hold it."""
+    control_hz: float = 12.0
+    """Control rate (the paper's 12 Hz)."""
+    substeps: int = 8
+    """Physics steps per control step: timestep = 1 / (12 · 8) ≈ 10.4 ms."""
+    hand_height: float = 0.17
+    """Height of the palm plate's face above the table (m): curling the fingers from the
+    reset posture touches 15–16 of 16 objects lying on the table, 2 seeds × 2 hands (0.18 m:
+    13–16; 0.19 m: 10–14). Straight fingers reach 5 mm above the table."""
+    soft_tips: bool = False
+    """Compliant fingertips: their contacts get ``soft_solref`` / ``soft_solimp`` (a soft,
+    deep contact, the paper's soft fingertips); rigid (MuJoCo's defaults) otherwise."""
+    soft_solref: tuple[float, float] = (0.03, 1.0)
+    soft_solimp: tuple[float, float, float] = (0.5, 0.95, 0.008)
+    object_seed: int = 0
+    """Seed of the generated object set (:func:`dexrl.models.objects.object_set`)."""
+    camera_pos: tuple[float, float, float] = (0.30, -0.24, 0.30)
+    """Depth camera position (m, world); it looks at ``camera_lookat``."""
+    camera_lookat: tuple[float, float, float] = (0.0, 0.0, 0.04)
+    camera_fovy: float = 42.0
+    """Vertical field of view (degrees)."""
+
+    def __post_init__(self) -> None:
+        if self.setting not in SETTINGS:
+            raise ValueError(f"setting must be one of {SETTINGS}, got {self.setting!r}")
+        if self.control_hz <= 0 or self.substeps < 1:
+            raise ValueError("control_hz must be > 0 and substeps >= 1")
+        if not 0.1 <= self.hand_height <= 0.4:
+            raise ValueError(f"hand_height must be in [0.1, 0.4] m, got {self.hand_height}")
+        if not 5 <= self.camera_fovy <= 120:
+            raise ValueError(f"camera_fovy must be in [5, 120] degrees, got {self.camera_fovy}")
+
+
+def look_at_quat(pos, target, up=(0.0, 0.0, 1.0)) -> list[float]:
+    """Quaternion (wxyz) of a MuJoCo camera at ``pos`` looking at ``target`` (a camera looks
+    along its −z, with +y up)."""
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(-f, x)
+    mat = np.stack((x, y, -f), axis=1)
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, mat.flatten())
+    return q.tolist()
+
+
+def palm_quat() -> list[float]:
+    """The hand upside down: its +z (palm normal) along world −z (180° about x)."""
+    return [0.0, 1.0, 0.0, 0.0]
+
+
+def visual_scene(hand: HandSpec, cfg: VisualSceneConfig | None = None) -> mujoco.MjSpec:
+    cfg = cfg or VisualSceneConfig()
+    shapes = objects_mod.objects("all", seed=cfg.object_seed)
+    scene = mujoco.MjSpec()
+    scene.modelname = f"visual_reorient_{hand.name}_{cfg.setting}"
+    scene.compiler.degree = False
+    scene.option.timestep = 1.0 / (cfg.control_hz * cfg.substeps)
+    scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    scene.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    scene.visual.global_.offwidth = 640
+    scene.visual.global_.offheight = 480
+    scene.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    scene.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    scene.worldbody.add_light(pos=[0, 0, 1.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
+    scene.worldbody.add_camera(
+        name="side", pos=[0.32, -0.32, 0.24], quat=look_at_quat((0.32, -0.32, 0.24), (0, 0, 0.06))
+    )
+    scene.worldbody.add_camera(
+        name=CAMERA,
+        pos=list(cfg.camera_pos),
+        quat=look_at_quat(cfg.camera_pos, cfg.camera_lookat),
+        fovy=cfg.camera_fovy,
+    )
+    if cfg.setting == "table":
+        scene.worldbody.add_geom(
+            name=TABLE_GEOM,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.3, 0.3, 0.01],
+            pos=[0, 0, -0.01],
+            rgba=[0.55, 0.45, 0.35, 1],
+            friction=[1.0, 0.005, 0.0001],
+        )
+    else:
+        support = scene.worldbody.add_body(name=SUPPORT_BODY, mocap=True, pos=[0, 0, 0])
+        support.add_geom(
+            name="support_geom",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[0.025, 0.1, 0],
+            pos=[0, 0, -0.1],
+            rgba=[0.4, 0.4, 0.45, 1],
+        )
+    attach_hand(scene, hand, palm_pos=(0.0, 0.0, cfg.hand_height), palm_quat=palm_quat())
+    if cfg.soft_tips:
+        for f in hand.fingers:
+            g = scene.geom(f"{f}_tip_geom")
+            g.solref = list(cfg.soft_solref)
+            g.solimp = list(cfg.soft_solimp) + [0.5, 2.0]
+    # every shape's meshes and the object body's MAX_PARTS colliding geom slots
+    body = scene.worldbody.add_body(name=OBJECT_BODY, pos=[0, 0, 0.05])
+    body.add_freejoint(name="object_free")
+    slots = objects_mod.add_object_slots(scene, body, shapes, prefix=OBJECT_PREFIX)
+    for name in slots:
+        g = scene.geom(name)
+        g.condim = 4
+        g.rgba = [0.2, 0.55, 0.85, 1.0]
+    target = scene.worldbody.add_body(name=TARGET_BODY, mocap=True, pos=[0.16, 0.0, 0.05])
+    first = scene.geom(slots[0])
+    for k in range(objects_mod.MAX_PARTS):
+        target.add_geom(
+            name=f"target_g{k}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=first.meshname,
+            rgba=[0.2, 0.85, 0.3, 0.35],
+            contype=0,
+            conaffinity=0,
+            group=2,
+        )
+    # contact sensors (data: the number of contacts found): object–table, fingertip–object
+    found = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+    if cfg.setting == "table":
+        scene.add_sensor(name="object_table", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                         objtype=mujoco.mjtObj.mjOBJ_BODY, objname=OBJECT_BODY,
+                         reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=TABLE_GEOM,
+                         intprm=[found, 0, 1])  # fmt: skip
+    for f in hand.fingers:
+        scene.add_sensor(name=f"{f}_touch", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                         objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=f"{f}_tip_geom",
+                         reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBJECT_BODY,
+                         intprm=[found, 0, 1])  # fmt: skip
+    return scene
+
+
+def fingertip_reach(hand: HandSpec, q, cfg: VisualSceneConfig | None = None) -> np.ndarray:
+    """Fingertip positions [F, 3] (world frame of this scene, m) of the mounted hand at joint
+    positions ``q`` (the hand's joints in order), by forward kinematics of the hand alone."""
+    cfg = cfg or VisualSceneConfig()
+    m = hand.mjspec().compile()
+    d = mujoco.MjData(m)
+    for j, v in zip(hand.joints, np.asarray(q, float), strict=True):
+        d.qpos[m.joint(j).qposadr[0]] = v
+    mujoco.mj_kinematics(m, d)
+    tips = np.stack([d.site(hand.fingertips[f]).xpos for f in hand.fingers])
+    # palm_quat (180 degrees about x), then up by hand_height
+    return tips * np.array([1.0, -1.0, -1.0]) + np.array([0.0, 0.0, cfg.hand_height])

@@ -1,0 +1,271 @@
+"""Visual Dexterity's task: the D'Claw-like hands, the per-world objects and randomisation, the
+reward terms c1…c7, the ends, and the CLI end to end (docs/tasks/visual-dexterity.md)."""
+
+import json
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+import dexrl  # noqa: F401  (registers the envs)
+from dexrl import registry
+from dexrl.envs.core import EndReason
+from dexrl.models import dclaw, hands
+from dexrl.models import objects as objects_mod
+from dexrl.tasks.visual_reorient import PRESETS, REWARD_TERMS, VisualReorientConfig
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = registry.make_env("visual-reorient", 6, "three-finger", seed=0, nthread=1,
+                          preset_name="paper")  # fmt: skip
+    yield e
+    e.close()
+
+
+def test_dclaw_hands_have_the_reference_gains():
+    for name, n in (("three-finger", 3), ("four-finger", 4)):
+        h = hands.get(name)
+        assert h.doa == h.dof == 3 * n and len(h.fingers) == n
+        m = h.mjspec().compile()
+        assert m.nu == 3 * n
+        np.testing.assert_allclose(m.actuator_gainprm[:3, 0], dclaw.KP)
+        np.testing.assert_allclose(m.actuator_biasprm[:3, 1], -np.array(dclaw.KP))
+        np.testing.assert_allclose(m.dof_damping[:3], dclaw.DAMPING)
+        np.testing.assert_allclose(m.actuator_forcerange[:, 1], dclaw.EFFORT)
+
+
+def test_fingers_reach_the_object_on_the_table():
+    """Curling the fingers from the reset posture brings fingertips onto the objects lying on
+    the table, whatever their shape and pose (a reach test of the hand height)."""
+    for hand in ("three-finger", "four-finger"):
+        e = registry.make_env("visual-reorient", 16, hand, seed=3, nthread=1,
+                              preset_name="cpu")  # fmt: skip
+        a = torch.zeros((16, e.num_actions))
+        a[:, 1::3] = a[:, 2::3] = 0.1
+        best = torch.zeros(16)
+        for _ in range(12):
+            _, _, _, _, ex = e.step(a)
+            best = torch.maximum(best, ex["metrics"]["tips_touching"])
+        assert int((best > 0).sum()) >= 13 and e.unstable_resets == 0
+        e.close()
+
+
+def _rollout(nthread, seed=0, steps=10):
+    e = registry.make_env("visual-reorient", 6, "three-finger", seed=seed, nthread=nthread,
+                          preset_name="paper")  # fmt: skip
+    g = torch.Generator().manual_seed(1)
+    seq = []
+    for _ in range(steps):
+        a = torch.rand((6, e.num_actions), generator=g) * 2 - 1
+        o, r, term, trunc, ex = e.step(a)
+        assert torch.isfinite(o["policy"]).all() and torch.isfinite(r).all()
+        seq.append(o["policy"].clone())
+    assert set(o) == {"policy", "critic", "teacher"}
+    assert set(ex["reward_terms"]) == set(REWARD_TERMS)
+    e.close()
+    return torch.stack(seq)
+
+
+def test_smoke_shapes_finite_deterministic():
+    a = _rollout(1)
+    assert torch.equal(a, _rollout(2))  # same seed, same trajectory at any thread count
+    assert not torch.equal(a, _rollout(1, seed=1))
+
+
+def test_each_world_holds_its_own_shape_and_parameters(env):
+    env.reset()
+    task, sim = env.task, env.sim
+    shapes = objects_mod.objects("all")
+    train = {i for i, s in enumerate(shapes) if s.split == "train"}
+    assert set(task.shape.tolist()) <= train and len(set(task.shape.tolist())) > 1
+    did = sim.model_field("geom_dataid")
+    table = task.table_np
+    for w in range(env.num_envs):
+        s = int(task.shape[w])
+        np.testing.assert_array_equal(did[w, task.obj_geoms_np].numpy(), table["geom_dataid"][s])
+        used = table["geom_used"][s]
+        assert (sim.model_field("geom_contype")[w, task.obj_geoms_np].numpy() > 0).tolist() == (
+            used.tolist()
+        )
+        nominal = table["body_mass"][s]
+        m = float(sim.model_field("body_mass")[w, task.obj_body])
+        assert 0.3 * nominal - 1e-9 <= m <= 1.8 * nominal + 1e-9
+        assert m == pytest.approx(float(task.mass[w]), rel=1e-6)
+    kp = sim.model_field("actuator_gainprm")[:, :, 0].numpy()
+    assert np.all((kp >= 0.8 * 2.77 - 1e-6) & (kp <= 1.2 * 3.56 + 1e-6))
+    assert len(np.unique(kp[:, 0])) == env.num_envs  # randomised per world
+    np.testing.assert_allclose(sim.model_field("actuator_biasprm")[:, :, 1].numpy(), -kp)
+    # the object rests on the table after the drop-in, whatever its shape
+    for _ in range(8):
+        env.step(torch.zeros((6, env.num_actions)))
+    z = env.state().obj_pos[:, 2]
+    assert bool((z > 0.005).all() and (z < 0.06).all())
+
+
+def test_held_out_split_draws_only_held_out_shapes():
+    e = registry.make_env("visual-reorient", 4, "three-finger", seed=0, nthread=1,
+                          objects="held-out")  # fmt: skip
+    shapes = objects_mod.objects("all")
+    assert {shapes[i].split for i in e.task.shape.tolist()} == {"held-out"}
+    e.close()
+    with pytest.raises(ValueError, match="objects must be one of"):
+        VisualReorientConfig(objects="test")
+
+
+def test_reward_terms_by_hand(env):
+    task = env.task
+    st = task.read(env.sim)
+    n = env.num_envs
+    task.target_quat[:] = torch.tensor([1.0, 0, 0, 0])
+    a = 0.3
+    st.obj_quat = torch.tensor([math.cos(a / 2), math.sin(a / 2), 0, 0]).expand(n, 4).clone()
+    st.obj_pos = torch.zeros((n, 3))
+    st.obj_pos[:, 2] = 0.03
+    st.obj_pos[1, 0] = 0.07  # beyond the push radius
+    st.obj_pos[2, 0] = 0.2  # beyond the drop radius
+    st.tip_pos = torch.zeros((n, 3, 3))
+    st.tip_pos[:, :, 2] = 0.02
+    st.tip_pos[3, 0, 2] = 0.05  # above the object's centre
+    st.tip_pos[4, :, 0] = 0.1
+    st.on_table = torch.tensor([1.0, 0, 0, 0, 0, 0])
+    st.joint_vel = torch.zeros((n, 9))
+    st.joint_vel[5, 0] = 2.0
+    st.joint_pos = torch.zeros((n, 9))
+    task.ctrl = torch.zeros((n, 9))
+    task.ctrl[5, 0] = 0.1
+    t, angle = task.reward_terms(st)
+    assert angle.tolist() == pytest.approx([0.3] * n, abs=1e-5)
+    assert t["success"].tolist() == [1.0] * n
+    assert t["rot"].tolist() == pytest.approx([1 / 0.4] * n, rel=1e-4)
+    d2 = 3 * 0.01**2
+    assert t["fingertip"].tolist() == pytest.approx(
+        [-d2, -(d2 + 3 * 0.07**2), -(d2 + 3 * 0.2**2), -(2 * 0.01**2 + 0.02**2),
+         -(d2 + 3 * 0.1**2), -d2], rel=1e-4)  # fmt: skip
+    kp = float(task.kp[5, 0])
+    assert t["energy"].tolist() == pytest.approx([0, 0, 0, 0, 0, -2.0 * kp * 0.1], rel=1e-5)
+    assert t["pushed"].tolist() == [0, -1, -1, 0, 0, 0]
+    assert t["drop"].tolist() == [0, 0, -1, 0, 0, 0]
+    assert t["tip_height"].tolist() == [0, 0, 0, -1, 0, 0]
+    assert t["table"].tolist() == [-1, 0, 0, 0, 0, 0]
+
+
+def test_success_draws_a_new_target_and_drop_ends_the_episode():
+    env = registry.make_env("visual-reorient", 6, "three-finger", seed=0, nthread=1,
+                            preset_name="cpu")  # fmt: skip
+    for _ in range(10):  # the objects settle on the table
+        env.step(torch.zeros((6, env.num_actions)))
+    task = env.task
+    obj = env.state().obj_quat.clone()
+    task.target_quat[0] = obj[0]  # world 0 is at its target
+    o = task.obj_qadr
+    env.sim.qpos[2, o] = 0.5  # world 2 leaves the workspace
+    env.sim.forward(torch.tensor([2]))
+    old = task.target_quat.clone()
+    _, _, term, trunc, ex = env.step(torch.zeros((6, env.num_actions)))
+    assert ex["metrics"]["targets_reached"][0] == 1
+    assert not torch.equal(task.target_quat[0], old[0]) and not term[0]
+    assert term[2] and ex["end_reason"][2] == EndReason.DROP
+    assert task.episode_steps[2] == 0  # reset
+    env.close()
+
+
+def test_external_forces_are_applied_and_decay():
+    cfg = PRESETS["paper"]
+    e = registry.make_env("visual-reorient", 64, "three-finger", cfg, seed=0, nthread=1)
+    task = e.task
+    f = task.xfrc()[task.obj_body]
+    share = float((f[:, :3].norm(dim=-1) > 0).float().mean())
+    assert 0.05 < share < 0.45  # ~0.2 of the worlds get a new force
+    mag = f[:, :3].norm(dim=-1)
+    on = mag > 0
+    torch.testing.assert_close(mag[on], 15.0 * task.mass[on], rtol=1e-5, atol=1e-7)
+    before = f.clone()
+    f2 = task.xfrc()[task.obj_body]
+    decay = 0.99 ** (task.control_dt / 0.08)
+    decayed = torch.isclose(f2, before * decay, rtol=1e-5, atol=1e-9).all(-1)
+    renewed = torch.isclose(f2[:, :3].norm(dim=-1), 15.0 * task.mass, rtol=1e-5)
+    assert bool((decayed | renewed).all()) and bool(decayed[on].any())
+    e.step(torch.zeros((64, e.num_actions)))
+    assert torch.allclose(e.sim.xfrc_applied[:, task.obj_body].float(), task.force, atol=1e-6)
+    e.close()
+    cpu = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
+                            preset_name="cpu")  # fmt: skip
+    assert cpu.task.xfrc() == {}
+    cpu.close()
+
+
+def test_done_action_ends_the_episode():
+    e = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
+                          done_action=True)  # fmt: skip
+    assert e.num_actions == 10
+    a = torch.zeros((2, 10))
+    a[1, 9] = 1.0
+    _, _, term, _, ex = e.step(a)
+    assert term.tolist() == [False, True] and ex["end_reason"][1] == EndReason.FINISHED
+    e.close()
+
+
+def test_air_setting_withdraws_the_support():
+    e = registry.make_env("visual-reorient", 8, "four-finger", seed=0, nthread=1,
+                          setting="air", preset_name="cpu")  # fmt: skip
+    task, sup = e.task, e.task.support_mocap
+    # the support's top is at the object's lowest point: it starts resting, not falling
+    top = e.sim.mocap_pos[:, sup, 2].float()
+    torch.testing.assert_close(top, task.cfg.air_start_height + task.lowest)
+    for _ in range(task.cfg.support_steps):
+        e.step(torch.zeros((8, e.num_actions)))
+    late = task.episode_steps >= task.cfg.support_steps
+    assert bool(late.any())
+    z = e.sim.mocap_pos[:, sup, 2]
+    assert bool((z[late] < -0.5).all() and (z[~late] > -0.5).all())
+    e.close()
+
+
+def test_gym_make_and_info():
+    env = gym.make("dexrl/VisualReorient-v0", hand="three-finger", objects="held-out")
+    obs, info = env.reset(seed=0)
+    assert {"object_quat", "target_quat", "success", "declared_done"} <= set(info)
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    assert np.isfinite(r) and info["object_quat"].shape == (4,)
+    env.close()
+
+
+def test_render_shows_the_world_shape(env):
+    img = env.render(1, width=64, height=48, camera="depth")
+    assert img.shape == (48, 64, 3) and img.std() > 0
+    m = env.sim.get_model(1)
+    assert (
+        m.geom_dataid[env.task.obj_geoms_np[0]]
+        == env.task.table_np["geom_dataid"][int(env.task.shape[1]), 0]
+    )
+    assert isinstance(m, mujoco.MjModel)
+
+
+def test_cli_train_eval_plot(tmp_path):
+    from dexrl.cli import main
+
+    rc = main(["train", "visual-reorient", "--run-dir", str(tmp_path), "--name", "t",
+               "--iterations", "2", "--quiet", "--threads", "1", "--set", "num_envs=4",
+               "--set", "num_steps_per_env=6", "--set", "rnn_type=none",
+               "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
+               "--set", "num_mini_batches=2", "--set", "num_learning_epochs=1",
+               "--set", "max_episode_steps=8"])  # fmt: skip
+    assert rc == 0
+    run = tmp_path / "visual-reorient" / "t"
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["hand"] == "three-finger" and meta["learner"] == "rsl-ppo"
+    ev = ["--episodes", "2", "--seeds", "42", "--num-envs", "2", "--threads", "1"]
+    assert main(["eval", str(run), *ev]) == 0
+    res = json.loads((run / "eval" / "trained.json").read_text())
+    assert res["all"]["episodes"] == 2 and 0 <= res["all"]["success"] <= 1
+    assert res["objects"]
+    assert main(["eval", str(run), *ev, "--policy", "random", "--objects", "held-out"]) == 0
+    assert (run / "eval" / "random-held-out.json").is_file()
+    assert main(["plot", str(run)]) == 0
+    assert main(["train", "visual-reorient", "--run-dir", str(tmp_path), "--name", "bad",
+                 "--set", "objects=test"]) == 2  # fmt: skip
+    assert not (tmp_path / "visual-reorient" / "bad").exists()
