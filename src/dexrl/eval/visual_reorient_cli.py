@@ -146,7 +146,7 @@ def markdown_table(result: dict, title: str = "") -> str:
 
 def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: int = EPISODES,
                  num_envs: int = 20, threads: int | None = None, checkpoint: str | None = None,
-                 objects: str | None = None) -> dict:  # fmt: skip
+                 objects: str | None = None, max_angle: float | None = None) -> dict:  # fmt: skip
     """The protocol on a run or shipped policy (or a baseline on its hand and config)."""
     from dexrl.learners import rsl_ppo
     from dexrl.models import objects as objects_mod
@@ -157,6 +157,8 @@ def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: in
     task_cfg = eval_task_config(run.cfg.task)
     if objects is not None:
         task_cfg = replace(task_cfg, objects=objects)  # the config refuses unknown splits
+    if max_angle is not None:  # a reduced task (targets near the object), not the protocol
+        task_cfg = replace(task_cfg, target_max_angle=max_angle)
     n = max(1, min(num_envs, episodes))
     split = task_cfg.objects
     print(f"dexrl: evaluating {policy} policy of {target} on {split} objects ({episodes} "
@@ -174,6 +176,9 @@ def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: in
     result.update(policy=policy, hand=run.hand, objects=split, target=str(target),
                   setting=task_cfg.scene.setting)  # fmt: skip
     name = policy if objects is None else f"{policy}-{split}"
+    if max_angle is not None:
+        name += f"-near{max_angle:g}"
+        title += f", targets ≤ {max_angle:g} rad"
     out = out_dir / "eval"
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / f"{name}.md", markdown_table(result, title))
@@ -191,6 +196,9 @@ def eval_main(target: str, argv: list[str]) -> int:
     p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
     p.add_argument("--objects", default=None, choices=["train", "held-out", "symmetric", "all"],
                    help="object split (default: the run's)")  # fmt: skip
+    p.add_argument("--max-angle", type=float, default=None,
+                   help="targets at most this far (rad) from the object: a reduced task, not "
+                   "the protocol (uniform SO(3) targets)")  # fmt: skip
     p.add_argument("--checkpoint", default=None, help="checkpoint file (default: latest)")
     p.add_argument("--threads", type=int, default=None)
     args = p.parse_args(argv)
@@ -202,9 +210,13 @@ def eval_main(target: str, argv: list[str]) -> int:
     if not seeds or args.episodes < 1 or args.num_envs < 1:
         print("dexrl eval: give seeds, and --episodes and --num-envs >= 1", file=sys.stderr)
         return 2
+    if args.max_angle is not None and not 0.45 <= args.max_angle <= 3.1416:
+        print(f"dexrl eval: --max-angle must be in [0.45, π] rad, got {args.max_angle}",
+              file=sys.stderr)  # fmt: skip
+        return 2
     try:
         evaluate_run(target, args.policy, seeds, args.episodes, args.num_envs, args.threads,
-                     args.checkpoint, args.objects)  # fmt: skip
+                     args.checkpoint, args.objects, args.max_angle)  # fmt: skip
     except CheckpointError as e:
         print(f"dexrl eval: {e}", file=sys.stderr)
         return 2

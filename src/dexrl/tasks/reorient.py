@@ -26,7 +26,7 @@ from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public name
     grasp_fraction,
     target_position,
 )
-from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
+from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat, turned_quat
 
 
 @dataclass
@@ -201,11 +201,7 @@ class ReorientTask:
         hi = self.target_max_angle
         easiest = self.cfg.success_tolerance + 0.05
         lo = min(hi, easiest if self.cfg.target_sampling == "keep-easy" else max(easiest, hi / 2))
-        angle = lo + (hi - lo) * torch.rand(n, generator=generator, device=dev)
-        axis = torch.randn((n, 3), generator=generator, device=dev)
-        axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
-        turn = torch.cat((torch.cos(angle / 2)[:, None], torch.sin(angle / 2)[:, None] * axis), -1)
-        return quat_mul(turn, current)
+        return turned_quat(current, lo, hi, generator)
 
     # ---------------------------------------------------------------------------- curriculum
     def desynchronise(self, generator: torch.Generator) -> None:

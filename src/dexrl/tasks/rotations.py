@@ -61,3 +61,16 @@ def random_quat(
         (r2 * torch.cos(t2), r1 * torch.sin(t1), r1 * torch.cos(t1), r2 * torch.sin(t2)), -1
     )
     return q * torch.where(q[:, :1] < 0, -1.0, 1.0).to(dtype)
+
+
+def turned_quat(
+    current: torch.Tensor, lo: float, hi: float, generator: torch.Generator
+) -> torch.Tensor:
+    """Orientations [n, 4] (wxyz) ``current`` turned about uniformly random axes by angles
+    U(lo, hi) (rad): a target curriculum's targets near the current orientation."""
+    n, dev = current.shape[0], current.device
+    angle = lo + (hi - lo) * torch.rand(n, generator=generator, device=dev)
+    axis = torch.randn((n, 3), generator=generator, device=dev)
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+    turn = torch.cat((torch.cos(angle / 2)[:, None], torch.sin(angle / 2)[:, None] * axis), -1)
+    return quat_mul(turn, current)

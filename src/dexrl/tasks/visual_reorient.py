@@ -19,6 +19,7 @@ that contract:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 
 import mujoco
@@ -37,7 +38,14 @@ from dexrl.models.visual_scene import (
     visual_scene,
 )
 from dexrl.tasks.base import EndReason, Reset, StepResult
-from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, quat_rotate, random_quat
+from dexrl.tasks.rotations import (
+    quat_angle,
+    quat_conj,
+    quat_mul,
+    quat_rotate,
+    random_quat,
+    turned_quat,
+)
 
 REWARD_TERMS = ("success", "rot", "fingertip", "energy", "pushed", "table", "tip_height", "drop")
 OBJECT_SPLITS = ("train", "held-out", "symmetric", "all")
@@ -105,6 +113,15 @@ class VisualReorientConfig:
     the object's centre + tip_height_margin): the penultimate joint used instead of the
     fingertip), and ``drop`` (−1 on a drop)."""
     rot_eps: float = 0.1
+    target_max_angle: float = math.pi
+    """Targets are drawn at most this far (rad) from the object's orientation; π (the default,
+    the paper) draws them uniformly on SO(3). Below π a target is the current orientation turned
+    about a random axis by U(max(tol + 0.05, θ/2), θ): a training curriculum, as the
+    reorientation task's; evaluation always uses π."""
+    curriculum_step: float = 0.0
+    """Added to target_max_angle after each training iteration in which more than
+    curriculum_threshold of the targets were reached (0: no curriculum)."""
+    curriculum_threshold: float = 0.3
     success_tolerance: float = 0.4
     """rad; the paper's success: orientation error below 0.4 rad."""
     steps_per_target: int = 120
@@ -164,14 +181,20 @@ class VisualReorientConfig:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
+        if not 0 < self.target_max_angle <= math.pi or self.curriculum_step < 0:
+            raise ValueError("target_max_angle must be in (0, π] and curriculum_step >= 0")
         if not 0 < self.push_radius < self.drop_radius:
             raise ValueError("need 0 < push_radius < drop_radius")
 
 
 PRESETS: dict[str, VisualReorientConfig] = {
     "paper": VisualReorientConfig(),
-    # the same task without randomisation or forces: what a teacher learns first on a CPU
-    "cpu": VisualReorientConfig(randomization=Randomization(enabled=False)),
+    # what a teacher learns first on a CPU: no randomisation or forces, and the reorientation
+    # task's target curriculum (targets ≤ 0.8 rad first, +0.1 rad whenever more than 30 % of
+    # an iteration's targets were reached); evaluation uses uniform SO(3) targets
+    "cpu": VisualReorientConfig(
+        randomization=Randomization(enabled=False), target_max_angle=0.8, curriculum_step=0.1
+    ),
 }
 
 
@@ -285,6 +308,7 @@ class VisualReorientTask:
         self.control_dt = model.opt.timestep * cfg.scene.substeps
         self.max_episode_steps = cfg.max_episode_steps
         self.weights = dict(cfg.weights)
+        self.target_max_angle = float(cfg.target_max_angle)
         self.gravity0 = torch.as_tensor(model.opt.gravity, dtype=torch.float32, device=dev)
         n = num_envs
         z = torch.zeros
@@ -450,7 +474,7 @@ class VisualReorientTask:
             pos[:, 2] = cfg.air_start_height
         else:  # resting on the table in a random orientation (it settles, maybe tipping)
             pos[:, 2] = 0.001 - lowest
-        self.target_quat[ids] = random_quat(n, generator, dtype=torch.float32, device=dev)
+        self.target_quat[ids] = self.sample_targets(quat, generator)
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
         self.episode_steps[ids] = 0
@@ -463,6 +487,37 @@ class VisualReorientTask:
         o = self.obj_qadr
         cols = torch.cat((self.joint_qadr, torch.arange(o, o + 7, device=dev)))
         return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl)
+
+    def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Targets [n, 4] for objects at ``current`` (see VisualReorientConfig.target_max_angle)."""
+        if self.target_max_angle >= math.pi:
+            return random_quat(current.shape[0], generator, dtype=torch.float32,
+                               device=self.device)  # fmt: skip
+        hi = self.target_max_angle
+        lo = min(hi, max(self.cfg.success_tolerance + 0.05, hi / 2))
+        return turned_quat(current, lo, hi, generator)
+
+    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
+        """Once per training iteration: widen the target range when more than
+        curriculum_threshold of the targets that ended were reached; returns what to log."""
+        r = stats.get("metrics/targets_reached", 0.0)
+        f = stats.get("metrics/targets_failed", 0.0)
+        reached = r / (r + f) if r + f > 0 else 0.0
+        step = self.cfg.curriculum_step
+        if step > 0 and reached > self.cfg.curriculum_threshold:
+            self.target_max_angle = min(math.pi, self.target_max_angle + step)
+        return {"targets_reached": reached, "target_max_angle": self.target_max_angle}
+
+    def state_dict(self) -> dict[str, float]:
+        return {"target_max_angle": self.target_max_angle}
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        self.target_max_angle = float(state.get("target_max_angle", self.target_max_angle))
+
+    def desynchronise(self, generator: torch.Generator) -> None:
+        """Spread the worlds over the per-target clock (training)."""
+        self.steps_on_target[:] = torch.randint(0, self.cfg.steps_per_target, (self.num_envs,),
+                                                generator=generator, device=self.device)  # fmt: skip
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
@@ -526,8 +581,7 @@ class VisualReorientTask:
             reached = success
             hit = success.nonzero().flatten()
             if hit.numel():
-                self.target_quat[hit] = random_quat(hit.numel(), generator, dtype=torch.float32,
-                                                    device=self.device)  # fmt: skip
+                self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
                 self.steps_on_target[hit] = 0
         self.consecutive_successes += reached.long()
         dropped = terms["drop"] < 0
