@@ -1,0 +1,74 @@
+"""Does the Visual Dexterity teacher learn on this CPU? Train for a budget, then evaluate.
+
+    python bench/learn_visual.py --minutes 60 --hand three-finger [--set setting=air]
+    python bench/learn_visual.py --skip-train RUN --episodes 30
+
+Trains the privileged teacher from scratch (``dexrl train visual-reorient``, preset ``cpu``:
+no randomisation, targets ≤ 0.8 rad first, widened as it learns), then runs the protocol of
+docs/tasks/visual-dexterity.md (seeds 42, 663, 9049; ``--episodes`` per seed) for the trained
+policy, a uniform-random policy and a zero-action policy on the same hand, setting and config:
+on uniform SO(3) targets (the protocol) and on targets ≤ ``--max-angle`` rad (the reduced task
+the curriculum trains first), with the training set's objects and the held-out ones. It prints
+the success rate (the first target within 0.4 rad), the median time to success, targets per
+episode and drops per 100 episodes, and the training throughput (env-steps/s including the
+PPO updates). The teacher counts as having learned where its success is above both
+baselines'. The student (point clouds, DAgger) is not built yet: its rows will join here.
+"""
+
+from __future__ import annotations
+
+import json
+
+from _learn_common import parser, print_training, threads, train_or_open
+
+from dexrl.cli import main as dexrl_main
+from dexrl.runs.common import read_metrics
+
+POLICIES = ("trained", "random", "zero")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = parser(__doc__, episodes=20, num_envs=20)
+    p.set_defaults(hand="three-finger")
+    p.add_argument("--max-angle", type=float, default=0.8, help="the reduced task's targets")
+    p.add_argument("--quiet", action="store_true", help="no per-iteration training lines")
+    a = p.parse_args(argv)
+    rc, run = train_or_open("visual-reorient", a, ["--quiet"] if a.quiet else [])
+    if rc:
+        return rc
+    rows = read_metrics(run)
+    ev = ["--episodes", str(a.episodes), "--seeds", a.seeds, "--num-envs", str(a.num_envs),
+          *threads(a)]  # fmt: skip
+    table = []
+    for objects in ("train", "held-out"):
+        for near in (None, a.max_angle):
+            for pol in POLICIES:
+                extra = ["--objects", objects] + (
+                    [] if near is None else ["--max-angle", str(near)]
+                )
+                rc = dexrl_main(["eval", str(run), *ev, "--policy", pol, *extra])
+                if rc:
+                    return rc
+                name = f"{pol}-{objects}" + ("" if near is None else f"-near{near:g}")
+                r = json.loads((run / "eval" / f"{name}.json").read_text())["all"]
+                table.append((objects, "SO(3)" if near is None else f"≤ {near:g} rad", pol, r))
+    print_training(run, a, rows, ("reward", "metrics/angle_to_target", "targets_reached",
+                                  "target_max_angle", "metrics/tips_touching"))  # fmt: skip
+    print("\n| objects | targets | policy | success | median time to success (s) | "
+          "targets / episode | drops / 100 |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
+    for objects, targets, pol, r in table:
+        print(f"| {objects} | {targets} | {pol} | {r['success']:.2f} | "
+              f"{r['median_time_to_success']:.2f} | {r['targets']:.2f} | "
+              f"{r['drops_per_100']:.1f} |")  # fmt: skip
+    for objects, targets in {(o, t) for o, t, _, _ in table}:
+        rs = {pol: r for o, t, pol, r in table if (o, t) == (objects, targets)}
+        best = max(rs["random"]["success"], rs["zero"]["success"])
+        verdict = "ABOVE" if rs["trained"]["success"] > best else "NOT above"
+        print(f"bench: {objects} objects, {targets} targets: teacher {verdict} both baselines "
+              f"(success {rs['trained']['success']:.2f} against {best:.2f})")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
