@@ -18,7 +18,9 @@ baselines'. The student (point clouds, DAgger) is not built yet: its rows will j
 from __future__ import annotations
 
 import json
+import time
 
+import torch
 from _learn_common import parser, print_training, threads, train_or_open
 
 from dexrl.cli import main as dexrl_main
@@ -27,12 +29,41 @@ from dexrl.runs.common import read_metrics
 POLICIES = ("trained", "random", "zero")
 
 
+def cloud_throughput(hand: str, worlds=(64, 256), frames: int = 30) -> list[tuple]:
+    """Worlds × frames per second of the stage-1 synthetic clouds (the observation call alone,
+    and a whole env step with them), one thread."""
+    from dexrl import registry
+
+    torch.set_num_threads(1)
+    rows = []
+    for n in worlds:
+        env = registry.make_env("visual-reorient", n, hand, seed=0, nthread=1, preset_name="cpu",
+                                obs="synthetic-points")  # fmt: skip
+        st = env.state()
+        t = time.perf_counter()
+        for _ in range(frames):
+            env.task.observe(st)
+        obs_rate = n * frames / (time.perf_counter() - t)
+        a = torch.zeros((n, env.num_actions))
+        t = time.perf_counter()
+        for _ in range(frames):
+            env.step(a)
+        step_rate = n * frames / (time.perf_counter() - t)
+        rows.append((n, env.task.clouds.n_points, obs_rate, step_rate))
+        env.close()
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__, episodes=20, num_envs=20)
     p.set_defaults(hand="three-finger")
     p.add_argument("--max-angle", type=float, default=0.8, help="the reduced task's targets")
     p.add_argument("--quiet", action="store_true", help="no per-iteration training lines")
+    p.add_argument("--throughput-only", action="store_true", help="only the point-cloud figures")
     a = p.parse_args(argv)
+    if a.throughput_only:
+        print_throughput(a.hand)
+        return 0
     rc, run = train_or_open("visual-reorient", a, ["--quiet"] if a.quiet else [])
     if rc:
         return rc
@@ -67,7 +98,17 @@ def main(argv: list[str] | None = None) -> int:
         verdict = "ABOVE" if rs["trained"]["success"] > best else "NOT above"
         print(f"bench: {objects} objects, {targets} targets: teacher {verdict} both baselines "
               f"(success {rs['trained']['success']:.2f} against {best:.2f})")  # fmt: skip
+    print_throughput(a.hand)
     return 0
+
+
+def print_throughput(hand: str) -> None:
+    print("\n| worlds | points per world | synthetic clouds alone (worlds × frames / s) | "
+          "env steps with clouds (worlds × frames / s) |")  # fmt: skip
+    print("|---|---|---|---|")
+    for n, p, obs_rate, step_rate in cloud_throughput(hand):
+        print(f"| {n} | {p} | {obs_rate:,.0f} | {step_rate:,.0f} |")
+    print("bench: rendered depth clouds (stage 2) are not built yet")
 
 
 if __name__ == "__main__":

@@ -269,3 +269,33 @@ def test_cli_train_eval_plot(tmp_path):
     assert main(["train", "visual-reorient", "--run-dir", str(tmp_path), "--name", "bad",
                  "--set", "objects=test"]) == 2  # fmt: skip
     assert not (tmp_path / "visual-reorient" / "bad").exists()
+
+
+def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
+    from dexrl.tasks.visual_points import SOURCE_GOAL, SOURCE_HAND, SOURCE_OBJECT
+
+    e = registry.make_env("visual-reorient", 3, "three-finger", seed=0, nthread=1,
+                          obs="synthetic-points", points_noise=0.0, preset_name="cpu")  # fmt: skip
+    task = e.task
+    obs = e.get_observations()
+    k, h = task.cfg.points_object, task.cfg.points_hand
+    pts = obs["points"].view(3, h + 2 * k, 4)
+    assert pts[0, :h, 3].eq(SOURCE_HAND).all() and pts[0, h : h + k, 3].eq(SOURCE_OBJECT).all()
+    assert pts[0, h + k :, 3].eq(SOURCE_GOAL).all()
+    st = e.state()
+    H = task.cfg.scene.hand_height
+    # the base frame: the hand upside down, H above the table (x, y, z) → (x, −y, H − z)
+    centre = torch.stack((st.obj_pos[:, 0], -st.obj_pos[:, 1], H - st.obj_pos[:, 2]), -1)
+    d = (pts[:, h : h + k, :3] - centre[:, None]).norm(dim=-1)
+    radius = task.shape_radius[task.shape]
+    assert bool((d <= radius[:, None] + 1e-4).all())  # on the object
+    tips = st.tip_pos
+    tips_b = torch.stack((tips[..., 0], -tips[..., 1], H - tips[..., 2]), -1)
+    near = (pts[:, None, :h, :3] - tips_b[:, :, None]).norm(dim=-1).amin(-1)
+    assert bool((near < 0.0115).all())  # every fingertip sphere carries points
+    # the goal cloud is the object's when the target is the object's orientation
+    task.target_quat[:] = st.obj_quat
+    pts = task.observe(st)["points"].view(3, h + 2 * k, 4)
+    torch.testing.assert_close(pts[:, h + k :, :3], pts[:, h : h + k, :3], atol=1e-6, rtol=0)
+    assert obs["student"].shape == (3, 27)
+    e.close()

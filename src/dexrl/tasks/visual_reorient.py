@@ -49,7 +49,7 @@ from dexrl.tasks.rotations import (
 
 REWARD_TERMS = ("success", "rot", "fingertip", "energy", "pushed", "table", "tip_height", "drop")
 OBJECT_SPLITS = ("train", "held-out", "symmetric", "all")
-OBS_MODES = ("state",)
+OBS_MODES = ("state", "synthetic-points")
 
 
 def _default_weights() -> dict[str, float]:
@@ -102,8 +102,16 @@ class VisualReorientConfig:
     objects: str = "train"
     """Which shapes the worlds draw from: "train", "held-out", "symmetric" or "all"."""
     obs: str = "state"
-    """Observation mode: "state" (the teacher's privileged state; point clouds are the
-    student's, planned)."""
+    """Observation mode: "state" (the teacher's privileged state) or "synthetic-points" (the
+    student's stage 1: the groups ``points`` and ``student`` as well; rendered depth points,
+    stage 2, are planned)."""
+    points_hand: int = 128
+    """synthetic-points: points sampled on the hand's geoms."""
+    points_object: int = 128
+    """synthetic-points: points on the object, and as many on the goal (the object in the
+    target orientation)."""
+    points_noise: float = 0.002
+    """synthetic-points: std (m) of Gaussian noise on every point."""
     weights: dict[str, float] = field(default_factory=_default_weights)
     """Reward term → weight (magnitudes; terms carry their sign), the paper's c1…c7:
     ``success`` c1 (+1 on reaching a target), ``rot`` c2 (1/(|Δθ| + rot_eps)), ``fingertip``
@@ -181,6 +189,8 @@ class VisualReorientConfig:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
+        if self.points_hand < 1 or self.points_object < 1 or self.points_noise < 0:
+            raise ValueError("points_hand and points_object must be >= 1, points_noise >= 0")
         if not 0 < self.target_max_angle <= math.pi or self.curriculum_step < 0:
             raise ValueError("target_max_angle must be in (0, π] and curriculum_step >= 0")
         if not 0 < self.push_radius < self.drop_radius:
@@ -212,6 +222,9 @@ class VisualState:
     """[N, F] 1 where a fingertip touches the object."""
     on_table: torch.Tensor
     """[N] 1 where the object touches the table (0 in the air)."""
+    body_pos: torch.Tensor | None = None
+    """[N, nbody, 3] body positions (synthetic-points only)."""
+    body_quat: torch.Tensor | None = None
 
 
 class VisualReorientTask:
@@ -329,6 +342,17 @@ class VisualReorientTask:
         self.declared = z(n, dtype=torch.bool, device=dev)
         self.force = z((n, 6), device=dev)
         self._gen: torch.Generator | None = None
+        self.clouds = None
+        if cfg.obs == "synthetic-points":
+            from dexrl.models.visual_scene import palm_quat
+            from dexrl.tasks.visual_points import SyntheticClouds
+
+            root = int(model.body_rootid[sim.name2id(obj.mjOBJ_BODY, "claw_base")])
+            self.clouds = SyntheticClouds(
+                model, root, shapes, (0.0, 0.0, cfg.scene.hand_height), palm_quat(),
+                n_hand=cfg.points_hand, n_object=cfg.points_object, noise=cfg.points_noise,
+                seed=cfg.scene.object_seed, device=dev,
+            )  # fmt: skip
         self.randomized = cfg.randomization.enabled
 
     # ---------------------------------------------------------------------------- model fields
@@ -405,6 +429,8 @@ class VisualReorientTask:
             tip_pos=sim.site_xpos.float()[:, self.tip_sites],
             tip_touch=(sd[:, self.touch_adr] > 0).float(),
             on_table=on_table,
+            body_pos=sim.xpos.float() if self.clouds is not None else None,
+            body_quat=sim.xquat.float() if self.clouds is not None else None,
         )
 
     def info(self, st: VisualState) -> dict[str, torch.Tensor]:
@@ -608,7 +634,10 @@ class VisualReorientTask:
 
     def observe(self, st: VisualState) -> dict[str, torch.Tensor]:
         """``policy`` (the teacher's privileged state), ``critic`` (the same) and ``teacher``
-        (an alias, for distillation)."""
+        (an alias, for distillation); with synthetic points also ``points`` ([N, P·4]: x, y, z
+        in the base frame and the source, :mod:`dexrl.tasks.visual_points`) and ``student``
+        (what the student senses besides the cloud: joint positions, joint targets, the last
+        action)."""
         rz, dev = self.cfg.randomization, self.device
         jp, op = st.joint_pos, st.obj_pos
         if self.randomized and rz.obs_noise > 0:
@@ -631,4 +660,10 @@ class VisualReorientTask:
              st.on_table[:, None], shape, left[:, None]),
             -1,
         )  # fmt: skip
-        return {"policy": policy, "critic": policy, "teacher": policy}
+        out = {"policy": policy, "critic": policy, "teacher": policy}
+        if self.clouds is not None:
+            pts = self.clouds(st.body_pos, st.body_quat, st.obj_pos, st.obj_quat,
+                              self.target_quat, self.shape, self._gen)  # fmt: skip
+            out["points"] = pts.flatten(1)
+            out["student"] = torch.cat((jn, tn, self.last_action), -1)
+        return out
