@@ -299,3 +299,34 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     torch.testing.assert_close(pts[:, h + k :, :3], pts[:, h : h + k, :3], atol=1e-6, rtol=0)
     assert obs["student"].shape == (3, 27)
     e.close()
+
+
+def test_point_cloud_student_distils_from_a_teacher(tmp_path):
+    """Stage 1 end to end on a tiny budget: a state teacher, then a PointNet + GRU student on
+    the synthetic clouds by rsl_rl's DAgger, then the student evaluated and resumed."""
+    from dexrl.cli import main
+
+    common = ["--run-dir", str(tmp_path), "--quiet", "--threads", "1", "--iterations", "2",
+              "--set", "max_episode_steps=8"]  # fmt: skip
+    assert main(["train", "visual-reorient", "--name", "teacher", *common,
+                 "--set", "num_envs=4", "--set", "num_steps_per_env=6", "--set", "rnn_type=none",
+                 "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
+                 "--set", "num_mini_batches=2", "--set", "num_learning_epochs=1"]) == 0  # fmt: skip
+    teacher = tmp_path / "visual-reorient" / "teacher"
+    student = ["train", "visual-reorient", "--name", "student", *common, "--learner",
+               "rsl-distill", "--set", f"teacher={teacher}", "--set", "obs=synthetic-points",
+               "--set", "point_group=points", "--set", "student_obs_group=student",
+               "--set", "rnn_type=gru", "--set", "rnn_hidden_dim=16", "--set", "hidden_dims=(16,)",
+               "--set", "point_features=(8,16)", "--set", "points_hand=16",
+               "--set", "points_object=16", "--set", "num_envs=4",
+               "--set", "num_steps_per_env=6", "--set", "gradient_length=3"]  # fmt: skip
+    assert main(student) == 0
+    run = tmp_path / "visual-reorient" / "student"
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 3 and "loss_behavior" in rows[0]
+    assert main(["train", "visual-reorient", "--resume", str(run), "--iterations", "1",
+                 "--quiet", "--threads", "1"]) == 0  # fmt: skip
+    ev = ["--episodes", "2", "--seeds", "42", "--num-envs", "2", "--threads", "1"]
+    assert main(["eval", str(run), *ev]) == 0
+    res = json.loads((run / "eval" / "trained.json").read_text())["all"]
+    assert res["episodes"] == 2

@@ -33,7 +33,13 @@ class Config:
     teacher_obs_group: str = "policy"
     """Env observation group the teacher reads (rsl-ppo actors read ``policy``)."""
     student_obs_group: str = "policy"
-    """Env observation group the student reads."""
+    """Env observation group the student reads (with ``point_group``: besides the points)."""
+    point_group: str = ""
+    """An env observation group of points ([N, P·4]: x, y, z, source) that a PointNet encodes
+    before the recurrent layer (:mod:`dexrl.learners.point_student`; Visual Dexterity's
+    ``points``); "" for a plain RNN/MLP student."""
+    point_features: tuple[int, ...] = (64, 128, 256)
+    """Widths of the PointNet's shared per-point layers (``point_group`` only)."""
     rnn_type: str = "lstm"
     """Recurrent layer of the student: "lstm" or "gru" ("none": a plain MLP student)."""
     rnn_hidden_dim: int = 1024
@@ -72,6 +78,10 @@ class Config:
             object.__setattr__(self, "teacher", os.path.abspath(os.path.expanduser(self.teacher)))
         if self.rnn_type not in ("lstm", "gru", "none"):
             raise ValueError(f"rnn_type must be 'lstm', 'gru' or 'none', got {self.rnn_type!r}")
+        if self.point_group and self.rnn_type == "none":
+            raise ValueError("a point student (point_group) needs rnn_type 'lstm' or 'gru'")
+        if self.point_group and (not self.point_features or min(self.point_features) < 1):
+            raise ValueError(f"point_features must be widths >= 1, got {self.point_features}")
         if self.loss_type not in ("mse", "huber"):
             raise ValueError(f"loss_type must be 'mse' or 'huber', got {self.loss_type!r}")
         for name in ("num_envs", "num_steps_per_env", "num_learning_epochs", "gradient_length",
@@ -99,17 +109,25 @@ def student_cfg(cfg: Config) -> dict:
              "obs_normalization": cfg.obs_normalization}  # fmt: skip
     if cfg.rnn_type != "none":
         model.update(rnn_type=cfg.rnn_type, rnn_hidden_dim=cfg.rnn_hidden_dim, rnn_num_layers=1)
+    if cfg.point_group:
+        model.update(class_name="dexrl.learners.point_student:PointRNNModel",
+                     point_features=list(cfg.point_features))  # fmt: skip
     if cfg.action_noise_std > 0:
         noise = {"init_std": cfg.action_noise_std, "std_type": "scalar"}  # fixed: no gradient
         model["distribution_cfg"] = {"class_name": "GaussianDistribution", **noise}
     return model
 
 
+def student_groups(cfg: Config) -> list[str]:
+    """The env observation groups the student reads, the point group first."""
+    return ([cfg.point_group] if cfg.point_group else []) + [cfg.student_obs_group]
+
+
 def train_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config, multi_gpu: dict | None = None) -> dict:
     """Config + the teacher run's learner config → rsl_rl ``train_cfg`` of ``Distillation``."""
     return {
         "num_steps_per_env": cfg.num_steps_per_env,
-        "obs_groups": {"student": [cfg.student_obs_group], "teacher": [cfg.teacher_obs_group]},
+        "obs_groups": {"student": student_groups(cfg), "teacher": [cfg.teacher_obs_group]},
         "student": student_cfg(cfg),
         "teacher": rsl_ppo.train_cfg(teacher_cfg)["actor"],  # the teacher exactly as trained
         "algorithm": {
@@ -187,7 +205,7 @@ def load_actor(run, env, checkpoint: str | None = None):
     ck = run.load_checkpoint(checkpoint)
     cfg: Config = run.cfg.learner
     cls, kw = resolve_class(student_cfg(cfg))
-    groups = {"student": [cfg.student_obs_group]}
+    groups = {"student": student_groups(cfg)}
     model = cls(env.get_observations(), groups, "student", env.num_actions, **kw).to(env.device)
     try:
         model.load_state_dict(ck["student_state_dict"], strict=True)

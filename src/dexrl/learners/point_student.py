@@ -1,0 +1,92 @@
+"""A point-cloud student for rsl_rl: a PointNet encoder, then rsl_rl's RNN and MLP head.
+
+Visual Dexterity's student reads a point cloud (the scene's points ∪ the goal's) and its
+joint encoders, and runs a sparse 3-D convolution network (MinkowskiEngine) into a GRU. That
+engine does not install today; a PointNet (Qi et al., 2017: a shared per-point MLP, then a
+max over the points) is the point network the paper's text allows, and it is a few lines of
+torch. The class plugs into rsl_rl's model interface (``class_name`` resolves
+``"dexrl.learners.point_student:PointRNNModel"``), so that rsl_rl's ``Distillation`` trains
+it by DAgger with truncated BPTT, and rsl_rl's RNN and MLP do the rest: no loop is written
+here.
+
+``obs_groups[obs_set]`` must list the point group first (a flat [.., P·C] tensor of P points
+with C values each: x, y, z and a source id, :mod:`dexrl.tasks.visual_points`), then the
+other groups (proprioception), which are normalised as rsl_rl does. The latent fed to the RNN
+is [point feature, normalised proprioception].
+"""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.models import RNNModel
+from rsl_rl.modules import EmpiricalNormalization
+from torch import nn
+
+
+class PointEncoder(nn.Module):
+    """PointNet: a shared MLP over the points (x, y, z, one-hot source), then a max pool."""
+
+    def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...]) -> None:
+        super().__init__()
+        self.point_dim, self.num_sources = point_dim, num_sources
+        layers, d = [], 3 + num_sources
+        for f in features:
+            layers += [nn.Linear(d, f), nn.LayerNorm(f), nn.ReLU()]
+            d = f
+        self.mlp = nn.Sequential(*layers)
+        self.out_dim = d
+
+    def forward(self, flat: torch.Tensor) -> torch.Tensor:
+        pts = flat.reshape(*flat.shape[:-1], -1, self.point_dim)
+        xyz = pts[..., :3]
+        src = pts[..., 3].round().long().clamp(0, self.num_sources - 1)
+        onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
+        return self.mlp(torch.cat((xyz, onehot), -1)).amax(-2)
+
+
+class PointRNNModel(RNNModel):
+    """rsl_rl's RNNModel whose input is [PointEncoder(points), normalised other groups]."""
+
+    def __init__(self, obs, obs_groups, obs_set, output_dim, hidden_dims=(256, 128),
+                 activation="relu", obs_normalization=True, distribution_cfg=None,
+                 rnn_type="gru", rnn_hidden_dim=256, rnn_num_layers=1, point_dim=4,
+                 num_sources=3, point_features=(64, 128, 256)) -> None:  # fmt: skip
+        self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features))
+        self._proprio_normalization = obs_normalization
+        # the parent normalises the whole latent: here only the proprioception is normalised
+        super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False,
+                         distribution_cfg, rnn_type, rnn_hidden_dim, rnn_num_layers)  # fmt: skip
+        self.obs_normalization = obs_normalization  # what rsl_rl's update checks
+
+    def _get_obs_dim(self, obs, obs_groups, obs_set):
+        groups, _ = super()._get_obs_dim(obs, obs_groups, obs_set)
+        if len(groups) < 1:
+            raise ValueError("PointRNNModel needs the point group first in its obs groups")
+        point_dim, num_sources, features = self._point_cfg
+        width = obs[groups[0]].shape[-1]
+        if width % point_dim:
+            raise ValueError(
+                f"point group '{groups[0]}' has {width} values, not a multiple of point_dim "
+                f"{point_dim}"
+            )
+        self.encoder = PointEncoder(point_dim, num_sources, features)
+        rest = sum(obs[g].shape[-1] for g in groups[1:])
+        self.proprio_normalizer = (
+            EmpiricalNormalization(rest) if self._proprio_normalization and rest else nn.Identity()
+        )
+        return groups, self.encoder.out_dim + rest
+
+    def _features(self, obs) -> torch.Tensor:
+        feat = self.encoder(obs[self.obs_groups[0]])
+        if len(self.obs_groups) == 1:
+            return feat
+        rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
+        return torch.cat((feat, self.proprio_normalizer(rest)), -1)
+
+    def get_latent(self, obs, masks=None, hidden_state=None) -> torch.Tensor:
+        return self.rnn(self._features(obs), masks, hidden_state).squeeze(0)
+
+    def update_normalization(self, obs) -> None:
+        if self._proprio_normalization and len(self.obs_groups) > 1:
+            rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
+            self.proprio_normalizer.update(rest)
