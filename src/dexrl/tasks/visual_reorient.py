@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, fields
 import mujoco
 import numpy as np
 import torch
+import trimesh
 
 from dexrl.models import dclaw
 from dexrl.models import objects as objects_mod
@@ -153,6 +154,11 @@ class VisualReorientConfig:
     the object."""
     reset_noise: float = 0.1
     """U(−a, a) rad per joint on the reset posture."""
+    start_orientation: str = "stable"
+    """"stable": the object starts resting on one of its stable faces (trimesh's stable poses
+    of its convex hull, drawn by their probability) turned by a uniform yaw, so that it does
+    not tip over in its first steps; "uniform": a uniform random orientation, dropped onto the
+    table or the support."""
     start_pos_noise: float = 0.01
     """U(−a, a) m on the object's start x and y."""
     air_reset_posture: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -174,6 +180,10 @@ class VisualReorientConfig:
             v = getattr(self, f.name)
             if isinstance(v, float) and not np.isfinite(v):
                 raise ValueError(f"VisualReorientConfig.{f.name} must be finite, got {v}")
+        if self.start_orientation not in ("stable", "uniform"):
+            raise ValueError(
+                f"start_orientation must be 'stable' or 'uniform', got {self.start_orientation!r}"
+            )
         if self.objects not in OBJECT_SPLITS:
             raise ValueError(f"objects must be one of {OBJECT_SPLITS}, got {self.objects!r}")
         if self.obs not in OBS_MODES:
@@ -206,6 +216,44 @@ PRESETS: dict[str, VisualReorientConfig] = {
         randomization=Randomization(enabled=False), target_max_angle=0.8, curriculum_step=0.1
     ),
 }
+
+
+_STABLE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def stable_orientations(shape, min_prob: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """The orientations (wxyz [K, 4], object frame → world) in which ``shape`` rests on a flat
+    table, and their probabilities [K] (trimesh's ``compute_stable_poses`` of its convex hull,
+    about its centre of mass, the object frame's origin), those below ``min_prob`` dropped."""
+    hull = shape.mesh().convex_hull
+    transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=np.zeros(3),
+                                                           n_samples=1)  # fmt: skip
+    keep = probs >= min_prob
+    if not keep.any():
+        keep = probs == probs.max()
+    quats = []
+    for t in transforms[keep]:
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(t[:3, :3]).flatten())
+        quats.append(q)
+    p = probs[keep]
+    return np.array(quats), p / p.sum()
+
+
+def _stable_table(shapes: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Every shape's stable orientations, padded to [S, K, 4] and [S, K] (probability 0 pads),
+    cached per set of shapes (a few seconds for the 84 shapes)."""
+    key = tuple(s.name for s in shapes) + (shapes[0].vertices.tobytes()[:64],)
+    if key not in _STABLE:
+        per = [stable_orientations(s) for s in shapes]
+        k = max(len(p) for _, p in per)
+        quats = np.zeros((len(shapes), k, 4))
+        quats[..., 0] = 1
+        probs = np.zeros((len(shapes), k))
+        for i, (q, p) in enumerate(per):
+            quats[i, : len(p)], probs[i, : len(p)] = q, p
+        _STABLE[key] = (quats, probs)
+    return _STABLE[key]
 
 
 @dataclass
@@ -310,6 +358,9 @@ class VisualReorientTask:
         vmax = max(len(v) for v in verts)
         pad = [np.concatenate((v, np.repeat(v[:1], vmax - len(v), 0))) for v in verts]
         self.shape_verts = torch.as_tensor(np.stack(pad), device=dev)
+        quats, probs = _stable_table(tuple(shapes))
+        self.stable_quat = torch.as_tensor(quats, dtype=torch.float32, device=dev)
+        self.stable_prob = torch.as_tensor(probs, dtype=torch.float32, device=dev)
         self.shape_extent = torch.as_tensor(np.stack([s.extent for s in shapes]),
                                             dtype=torch.float32, device=dev)  # fmt: skip
         self.target_geoms_np = np.array(
@@ -491,6 +542,13 @@ class VisualReorientTask:
         q = torch.maximum(torch.minimum(q, self.joint_hi), self.joint_lo)
         ctrl = torch.maximum(torch.minimum(q, self.ctrl_hi), self.ctrl_lo)
         quat = random_quat(n, generator, dtype=torch.float32, device=dev)
+        if cfg.start_orientation == "stable":
+            shape = self.shape[ids]
+            k = torch.multinomial(self.stable_prob[shape], 1, generator=generator).flatten()
+            yaw = 2 * math.pi * rand(n)
+            zero = torch.zeros_like(yaw)
+            q_yaw = torch.stack((torch.cos(yaw / 2), zero, zero, torch.sin(yaw / 2)), -1)
+            quat = quat_mul(q_yaw, self.stable_quat[shape, k])
         v = self.shape_verts[self.shape[ids]]  # [n, V, 3]
         lowest = quat_rotate(quat[:, None, :].expand(-1, v.shape[1], -1), v)[..., 2].amin(-1)
         self.lowest[ids] = lowest
@@ -551,10 +609,12 @@ class VisualReorientTask:
         ctrl ← α·target + (1 − α)·ctrl. With ``done_action`` the last entry declares done."""
         rz = self.cfg.randomization
         a = action
-        if self.randomized and rz.action_noise > 0:
-            a = a + rz.action_noise * torch.randn(a.shape, generator=self._gen, device=a.device)
-        a = torch.clamp(a, -1.0, 1.0)
         nu = self.ctrl.shape[1]
+        if self.randomized and rz.action_noise > 0:  # on the joints, not on the done entry
+            noise = torch.zeros_like(a)
+            noise[:, :nu] = torch.randn((a.shape[0], nu), generator=self._gen, device=a.device)
+            a = a + rz.action_noise * noise
+        a = torch.clamp(a, -1.0, 1.0)
         if self.cfg.done_action:
             self.declared = a[:, nu] > 0
         step = self.target + self.cfg.action_scale * a[:, :nu]
