@@ -11,8 +11,10 @@ on uniform SO(3) targets (the protocol) and on targets ≤ ``--max-angle`` rad (
 the curriculum trains first), with the training set's objects and the held-out ones. It prints
 the success rate (the first target within 0.4 rad), the median time to success, targets per
 episode and drops per 100 episodes, and the training throughput (env-steps/s including the
-PPO updates). The teacher counts as having learned where its success is above both
-baselines'. The student (point clouds, DAgger) is not built yet: its rows will join here.
+PPO updates), then the throughput of the student's two observations (stage-1 synthetic
+clouds, stage-2 rendered depth clouds). The teacher counts as having learned where its success
+is above both baselines'. Student rows (DAgger on either cloud) will join here once a teacher
+is good enough to distil.
 """
 
 from __future__ import annotations
@@ -29,28 +31,32 @@ from dexrl.runs.common import read_metrics
 POLICIES = ("trained", "random", "zero")
 
 
-def cloud_throughput(hand: str, worlds=(64, 256), frames: int = 30) -> list[tuple]:
-    """Worlds × frames per second of the stage-1 synthetic clouds (the observation call alone,
-    and a whole env step with them), one thread."""
+def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
+    """Worlds × frames per second of the student's observations, one thread: the stage-1
+    synthetic clouds (64 and 256 worlds) and the stage-2 rendered depth clouds (16 and 64
+    worlds: rendering is one world at a time), the observation call alone and a whole env
+    step with it."""
     from dexrl import registry
 
     torch.set_num_threads(1)
     rows = []
-    for n in worlds:
-        env = registry.make_env("visual-reorient", n, hand, seed=0, nthread=1, preset_name="cpu",
-                                obs="synthetic-points")  # fmt: skip
-        st = env.state()
-        t = time.perf_counter()
-        for _ in range(frames):
-            env.task.observe(st)
-        obs_rate = n * frames / (time.perf_counter() - t)
-        a = torch.zeros((n, env.num_actions))
-        t = time.perf_counter()
-        for _ in range(frames):
-            env.step(a)
-        step_rate = n * frames / (time.perf_counter() - t)
-        rows.append((n, env.task.clouds.n_points, obs_rate, step_rate))
-        env.close()
+    for obs, worlds in (("synthetic-points", (64, 256)), ("depth-points", (16, 64))):
+        for n in worlds:
+            env = registry.make_env("visual-reorient", n, hand, seed=0, nthread=1,
+                                    preset_name="cpu", obs=obs)  # fmt: skip
+            st = env.state()
+            t = time.perf_counter()
+            for _ in range(frames):
+                env.task.observe(st)
+            obs_rate = n * frames / (time.perf_counter() - t)
+            a = torch.zeros((n, env.num_actions))
+            t = time.perf_counter()
+            for _ in range(frames):
+                env.step(a)
+            step_rate = n * frames / (time.perf_counter() - t)
+            points = env.get_observations()["points"].shape[1] // 4
+            rows.append((obs, n, points, obs_rate, step_rate))
+            env.close()
     return rows
 
 
@@ -103,12 +109,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def print_throughput(hand: str) -> None:
-    print("\n| worlds | points per world | synthetic clouds alone (worlds × frames / s) | "
-          "env steps with clouds (worlds × frames / s) |")  # fmt: skip
-    print("|---|---|---|---|")
-    for n, p, obs_rate, step_rate in cloud_throughput(hand):
-        print(f"| {n} | {p} | {obs_rate:,.0f} | {step_rate:,.0f} |")
-    print("bench: rendered depth clouds (stage 2) are not built yet")
+    print("\n| observation | worlds | points per world | the observation alone "
+          "(worlds × frames / s) | env steps with it (worlds × frames / s) |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    for obs, n, p, obs_rate, step_rate in cloud_throughput(hand):
+        print(f"| {obs} | {n} | {p} | {obs_rate:,.0f} | {step_rate:,.0f} |")
 
 
 if __name__ == "__main__":

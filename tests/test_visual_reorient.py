@@ -293,10 +293,13 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     tips_b = torch.stack((tips[..., 0], -tips[..., 1], H - tips[..., 2]), -1)
     near = (pts[:, None, :h, :3] - tips_b[:, :, None]).norm(dim=-1).amin(-1)
     assert bool((near < 0.0115).all())  # every fingertip sphere carries points
-    # the goal cloud is the object's when the target is the object's orientation
+    # the goal cloud is the object's, moved to the goal position, when the target is the
+    # object's orientation
     task.target_quat[:] = st.obj_quat
     pts = task.observe(st)["points"].view(3, h + 2 * k, 4)
-    torch.testing.assert_close(pts[:, h + k :, :3], pts[:, h : h + k, :3], atol=1e-6, rtol=0)
+    goal, obj = pts[:, h + k :, :3], pts[:, h : h + k, :3]
+    torch.testing.assert_close(goal - goal.mean(1, keepdim=True), obj - obj.mean(1, keepdim=True),
+                               atol=1e-5, rtol=0)  # fmt: skip
     assert obs["student"].shape == (3, 27)
     e.close()
 
@@ -330,3 +333,27 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path):
     assert main(["eval", str(run), *ev]) == 0
     res = json.loads((run / "eval" / "trained.json").read_text())["all"]
     assert res["episodes"] == 2
+
+
+def test_depth_points_back_project_onto_the_scene():
+    """Stage 2: the rendered depth's points lie on the table or on the bodies; with the object
+    hidden nowhere, some land on it."""
+    e = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
+                          obs="depth-points", depth_noise=0.0, depth_dropout=0.0,
+                          preset_name="cpu")  # fmt: skip
+    task = e.task
+    n_cam = task.cfg.depth_points
+    obs = e.get_observations()
+    pts = obs["points"].view(2, -1, 4)
+    assert pts.shape[1] == n_cam + task.cfg.points_hand + task.cfg.points_object
+    H = task.cfg.scene.hand_height
+    cam = pts[:, :n_cam, :3]
+    world = torch.stack((cam[..., 0], -cam[..., 1], H - cam[..., 2]), -1)
+    st = e.state()
+    on_table = world[..., 2].abs() < 2e-3
+    near_obj = (world - st.obj_pos[:, None]).norm(dim=-1) <= task.shape_radius[task.shape][:, None]
+    assert bool(near_obj.any(-1).all())  # the camera sees each world's object
+    tips = (world[:, :, None] - st.tip_pos[:, None]).norm(dim=-1).amin(-1) < 0.08
+    assert float((on_table | near_obj | tips | (world[..., 2] > 0.02)).float().mean()) == 1.0
+    assert bool((world[..., 2] > -2e-3).all())  # nothing below the table
+    e.close()

@@ -3,8 +3,8 @@
 Points are sampled once on the surface of every geom of the hand (in its body's frame) and
 of every object shape (in the object's frame). At each step they are moved by the bodies'
 poses: one batched rotation and translation over [N, P, 3], the paper's "matrix product".
-The goal cloud is the object's points in the target orientation, placed at the object's
-position. Every point carries a fourth value, its source: 0 hand, 1 object, 2 goal. Points
+The goal cloud is the object's points in the target orientation, placed at a fixed point
+of the workspace (``goal_pos``; the student does not know where the object is). Every point carries a fourth value, its source: 0 hand, 1 object, 2 goal. Points
 are expressed in the hand's base frame (the robot's base frame of the paper).
 
 Written here rather than taken from a library: the sampling is trimesh's
@@ -74,7 +74,7 @@ class SyntheticClouds:
 
     def __init__(self, model: mujoco.MjModel, root_body: int, shapes, base_pos, base_quat, *,
                  n_hand: int = 128, n_object: int = 128, noise: float = 0.0, seed: int = 0,
-                 device="cpu") -> None:  # fmt: skip
+                 goal_pos=(0.0, 0.0, 0.03), device="cpu") -> None:  # fmt: skip
         dev = torch.device(device)
         local, bodies = hand_points(model, root_body, n_hand, seed)
         self.hand_local = torch.as_tensor(local, device=dev)
@@ -84,23 +84,127 @@ class SyntheticClouds:
         self.base_pos = torch.as_tensor(base_pos, dtype=torch.float32, device=dev)
         r = torch.as_tensor(_quat_mat(base_quat), dtype=torch.float32, device=dev)
         self.base_rot_t = r.T  # world → base: R^T (p − t)
+        self.goal_pos = torch.as_tensor(goal_pos, dtype=torch.float32, device=dev)
         self.noise = float(noise)
         self.n_points = n_hand + 2 * n_object
         self.device = dev
 
+    def hand(self, xpos, xquat) -> torch.Tensor:
+        """The hand's points [N, n_hand, 3] (world), from the bodies' poses (forward
+        kinematics)."""
+        b = self.hand_body
+        n = xpos.shape[0]
+        return quat_rotate(xquat[:, b].float(), self.hand_local.expand(n, -1, -1)) + xpos[:, b]
+
+    def goal(self, target_quat, shape) -> torch.Tensor:
+        """The goal's points [N, n_object, 3] (world): the object in the target orientation."""
+        local = self.object_local[shape]
+        k = local.shape[1]
+        return quat_rotate(target_quat[:, None].expand(-1, k, -1), local) + self.goal_pos
+
+    def to_base(self, pts: torch.Tensor) -> torch.Tensor:
+        """World points [..., 3] → the hand's base frame."""
+        return (pts - self.base_pos) @ self.base_rot_t.T
+
     def __call__(self, xpos, xquat, obj_pos, obj_quat, target_quat, shape, generator=None):
         n = obj_pos.shape[0]
-        b = self.hand_body
-        hand = quat_rotate(xquat[:, b].float(), self.hand_local.expand(n, -1, -1)) + xpos[:, b]
         local = self.object_local[shape]  # [N, K, 3]
         k = local.shape[1]
         obj = quat_rotate(obj_quat[:, None].expand(-1, k, -1), local) + obj_pos[:, None]
-        goal = quat_rotate(target_quat[:, None].expand(-1, k, -1), local) + obj_pos[:, None]
-        pts = torch.cat((hand.float(), obj, goal), 1)
+        hand = self.hand(xpos, xquat)
+        pts = torch.cat((hand, obj), 1)
         if self.noise > 0:
             pts = pts + self.noise * torch.randn(pts.shape, generator=generator,
                                                  device=pts.device)  # fmt: skip
-        pts = (pts - self.base_pos) @ self.base_rot_t.T
-        src = torch.cat((torch.full((b.numel(),), SOURCE_HAND), torch.full((k,), SOURCE_OBJECT),
+        pts = self.to_base(torch.cat((pts, self.goal(target_quat, shape)), 1))
+        src = torch.cat((torch.full((hand.shape[1],), SOURCE_HAND),
+                         torch.full((k,), SOURCE_OBJECT),
                          torch.full((k,), SOURCE_GOAL))).to(pts.device)  # fmt: skip
         return torch.cat((pts, src.expand(n, -1)[..., None]), -1)
+
+
+class DepthClouds:
+    """Stage 2: the depth camera's rendered points (occluded, noisy, not segmented: table,
+    hand and object alike), back-projected with the camera's intrinsics and extrinsics, plus
+    the hand's points from forward kinematics and the goal's, in the base frame.
+
+    ``__call__(sim, clouds, target_quat, shape, generator)`` → [N, n_camera + n_hand +
+    n_object, 4] (x, y, z, source: camera points carry :data:`SOURCE_OBJECT`, as the student
+    cannot tell them apart). Rendering is one world at a time (MuJoCo's OpenGL renderer, EGL
+    headless): each world's own model fields (its object) are copied into the renderer's
+    model, its state into one MjData, then forward kinematics and the camera pose. Pixels
+    farther than ``max_depth`` (the background) are dropped, ``dropout`` of the rest at
+    random, depth gets N(0, ``depth_noise``²) noise, and ``n_camera`` points are drawn from
+    what is left (repeated when fewer remain; zeros when none does).
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera: str, *, width: int = 80, height: int = 60,
+                 n_camera: int = 256, depth_noise: float = 0.002, dropout: float = 0.1,
+                 max_depth: float = 0.6) -> None:  # fmt: skip
+        import copy
+
+        self.model = copy.copy(model)
+        self.data = mujoco.MjData(self.model)
+        self.cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if self.cam < 0:
+            raise KeyError(f"model has no camera named '{camera}'")
+        self.width, self.height = int(width), int(height)
+        self.renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+        self.renderer.enable_depth_rendering()
+        fovy = np.radians(model.cam_fovy[self.cam])
+        f = 0.5 * self.height / np.tan(0.5 * fovy)
+        u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
+        # a MuJoCo camera looks along its −z, x right, y up; image rows run downward
+        self.rays = np.stack(((u - 0.5 * self.width) / f, -(v - 0.5 * self.height) / f,
+                              -np.ones_like(u)), -1).reshape(-1, 3)  # fmt: skip
+        self.n_camera, self.depth_noise = int(n_camera), float(depth_noise)
+        self.dropout, self.max_depth = float(dropout), float(max_depth)
+
+    def render_depth(self, sim, world: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World ``world``'s depth image [H, W] (m) and the camera's pose (pos [3], R [3, 3])."""
+        m, d = sim.get_model(world, out=self.model), self.data
+        d.qpos[:] = sim.qpos[world].numpy()
+        d.mocap_pos[:] = sim.mocap_pos[world].numpy()
+        d.mocap_quat[:] = sim.mocap_quat[world].numpy()
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        self.renderer.update_scene(d, camera=self.cam)
+        depth = self.renderer.render()
+        return depth, d.cam_xpos[self.cam].copy(), d.cam_xmat[self.cam].reshape(3, 3).copy()
+
+    def camera_points(self, sim, generator: torch.Generator | None = None) -> torch.Tensor:
+        """[N, n_camera, 3] world points seen by the camera in every world."""
+        n = sim.num_worlds
+        out = torch.zeros((n, self.n_camera, 3))
+        for w in range(n):
+            depth, pos, rot = self.render_depth(sim, w)
+            z = torch.as_tensor(depth.reshape(-1), dtype=torch.float32)
+            keep = z < self.max_depth
+            if self.dropout > 0:
+                keep &= torch.rand(z.shape, generator=generator) >= self.dropout
+            idx = keep.nonzero().flatten()
+            if idx.numel() == 0:
+                continue
+            pick = idx[torch.randint(0, idx.numel(), (self.n_camera,), generator=generator)]
+            zz = z[pick]
+            if self.depth_noise > 0:
+                zz = zz + self.depth_noise * torch.randn(zz.shape, generator=generator)
+            cam = torch.as_tensor(self.rays, dtype=torch.float32)[pick] * zz[:, None]
+            out[w] = cam @ torch.as_tensor(rot, dtype=torch.float32).T + torch.as_tensor(
+                pos, dtype=torch.float32
+            )
+        return out
+
+    def __call__(self, sim, clouds: SyntheticClouds, target_quat, shape, generator=None):
+        n = sim.num_worlds
+        cam = self.camera_points(sim, generator).to(clouds.device)
+        hand = clouds.hand(sim.xpos.float(), sim.xquat.float())
+        goal = clouds.goal(target_quat, shape)
+        pts = clouds.to_base(torch.cat((cam, hand, goal), 1))
+        src = torch.cat((torch.full((cam.shape[1],), SOURCE_OBJECT),
+                         torch.full((hand.shape[1],), SOURCE_HAND),
+                         torch.full((goal.shape[1],), SOURCE_GOAL))).to(pts.device)  # fmt: skip
+        return torch.cat((pts, src.expand(n, -1)[..., None]), -1)
+
+    def close(self) -> None:
+        self.renderer.close()

@@ -50,7 +50,7 @@ from dexrl.tasks.rotations import (
 
 REWARD_TERMS = ("success", "rot", "fingertip", "energy", "pushed", "table", "tip_height", "drop")
 OBJECT_SPLITS = ("train", "held-out", "symmetric", "all")
-OBS_MODES = ("state", "synthetic-points")
+OBS_MODES = ("state", "synthetic-points", "depth-points")
 
 
 def _default_weights() -> dict[str, float]:
@@ -103,9 +103,18 @@ class VisualReorientConfig:
     objects: str = "train"
     """Which shapes the worlds draw from: "train", "held-out", "symmetric" or "all"."""
     obs: str = "state"
-    """Observation mode: "state" (the teacher's privileged state) or "synthetic-points" (the
-    student's stage 1: the groups ``points`` and ``student`` as well; rendered depth points,
-    stage 2, are planned)."""
+    """Observation mode: "state" (the teacher's privileged state), "synthetic-points" (the
+    student's stage 1: the groups ``points`` and ``student`` as well) or "depth-points" (stage
+    2: ``points`` from the rendered depth camera, the hand's forward kinematics and the goal;
+    rendering is one world at a time, :class:`~dexrl.tasks.visual_points.DepthClouds`)."""
+    depth_width: int = 80
+    """depth-points: image width (px); the height is 3/4 of it."""
+    depth_points: int = 256
+    """depth-points: points drawn from the camera's valid pixels."""
+    depth_noise: float = 0.002
+    """depth-points: std (m) of Gaussian depth noise."""
+    depth_dropout: float = 0.1
+    """depth-points: share of valid pixels dropped at random."""
     points_hand: int = 128
     """synthetic-points: points sampled on the hand's geoms."""
     points_object: int = 128
@@ -199,6 +208,8 @@ class VisualReorientConfig:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
+        if self.depth_width < 8 or self.depth_points < 1 or not 0 <= self.depth_dropout < 1:
+            raise ValueError("depth_width must be >= 8, depth_points >= 1, depth_dropout in [0, 1)")
         if self.points_hand < 1 or self.points_object < 1 or self.points_noise < 0:
             raise ValueError("points_hand and points_object must be >= 1, points_noise >= 0")
         if not 0 < self.target_max_angle <= math.pi or self.curriculum_step < 0:
@@ -393,8 +404,11 @@ class VisualReorientTask:
         self.declared = z(n, dtype=torch.bool, device=dev)
         self.force = z((n, 6), device=dev)
         self._gen: torch.Generator | None = None
+        # the depth pipeline draws on the host (rendering is there): its own seeded generator
+        self._cpu_gen = torch.Generator().manual_seed(int(cfg.scene.object_seed) + 7919)
         self.clouds = None
-        if cfg.obs == "synthetic-points":
+        self.depth = None
+        if cfg.obs in ("synthetic-points", "depth-points"):
             from dexrl.models.visual_scene import palm_quat
             from dexrl.tasks.visual_points import SyntheticClouds
 
@@ -403,6 +417,15 @@ class VisualReorientTask:
                 model, root, shapes, (0.0, 0.0, cfg.scene.hand_height), palm_quat(),
                 n_hand=cfg.points_hand, n_object=cfg.points_object, noise=cfg.points_noise,
                 seed=cfg.scene.object_seed, device=dev,
+            )  # fmt: skip
+        if cfg.obs == "depth-points":
+            from dexrl.models.visual_scene import CAMERA
+            from dexrl.tasks.visual_points import DepthClouds
+
+            self.depth = DepthClouds(
+                model, CAMERA, width=cfg.depth_width, height=cfg.depth_width * 3 // 4,
+                n_camera=cfg.depth_points, depth_noise=cfg.depth_noise,
+                dropout=cfg.depth_dropout,
             )  # fmt: skip
         self.randomized = cfg.randomization.enabled
 
@@ -721,7 +744,13 @@ class VisualReorientTask:
             -1,
         )  # fmt: skip
         out = {"policy": policy, "critic": policy, "teacher": policy}
-        if self.clouds is not None:
+        if self.depth is not None:
+            gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
+                self._cpu_gen)  # fmt: skip
+            pts = self.depth(self.sim, self.clouds, self.target_quat, self.shape, gen)
+            out["points"] = pts.flatten(1)
+            out["student"] = torch.cat((jn, tn, self.last_action), -1)
+        elif self.clouds is not None:
             pts = self.clouds(st.body_pos, st.body_quat, st.obj_pos, st.obj_quat,
                               self.target_quat, self.shape, self._gen)  # fmt: skip
             out["points"] = pts.flatten(1)
