@@ -15,6 +15,7 @@ from dexrl import registry
 from dexrl.envs.core import EndReason
 from dexrl.models import dclaw, hands
 from dexrl.models import objects as objects_mod
+from dexrl.tasks.rotations import quat_angle
 from dexrl.tasks.visual_reorient import PRESETS, REWARD_TERMS, VisualReorientConfig
 
 
@@ -357,3 +358,42 @@ def test_depth_points_back_project_onto_the_scene():
     assert float((on_table | near_obj | tips | (world[..., 2] > 0.02)).float().mean()) == 1.0
     assert bool((world[..., 2] > -2e-3).all())  # nothing below the table
     e.close()
+
+
+def test_student_done_head_is_labelled_with_the_orientation_error(tmp_path):
+    """With done_action, the teacher (wrapped) labels the student's last output with the env's
+    tol − error; the student's env reads that output as its done action."""
+    from dexrl.cli import main
+    from dexrl.learners.point_student import MLPTeacherWithErrorLabel
+
+    common = ["--run-dir", str(tmp_path), "--quiet", "--threads", "1", "--iterations", "1",
+              "--set", "max_episode_steps=8"]  # fmt: skip
+    assert main(["train", "visual-reorient", "--name", "teacher", *common,
+                 "--set", "num_mini_batches=1", "--set", "num_envs=2",
+                 "--set", "num_steps_per_env=4", "--set", "rnn_type=none",
+                 "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
+                 "--set", "num_learning_epochs=1"]) == 0  # fmt: skip
+    teacher = tmp_path / "visual-reorient" / "teacher"
+    assert main(["train", "visual-reorient", "--name", "student", *common, "--learner",
+                 "rsl-distill", "--set", f"teacher={teacher}", "--set", "obs=synthetic-points",
+                 "--set", "done_action=true", "--set", "done_label=true",
+                 "--set", "point_group=points", "--set", "student_obs_group=student",
+                 "--set", "rnn_type=gru", "--set", "rnn_hidden_dim=8", "--set", "hidden_dims=(8,)",
+                 "--set", "point_features=(8,)", "--set", "points_hand=8",
+                 "--set", "points_object=8", "--set", "num_envs=2",
+                 "--set", "num_steps_per_env=4", "--set", "gradient_length=2"]) == 0  # fmt: skip
+    from dexrl.learners import rsl_distill, rsl_ppo
+    from dexrl.runs.lifecycle import Run
+
+    run = Run.open(tmp_path / "visual-reorient" / "student")
+    env = rsl_ppo.make_env(run, 2, 0, threads=1)
+    alg = rsl_distill.make_distill(env, run.cfg.learner, Run.open(teacher).cfg.learner)
+    assert isinstance(alg.teacher, MLPTeacherWithErrorLabel)
+    obs = env.get_observations()
+    labels = alg.teacher(obs)
+    assert labels.shape == (2, 10)
+    torch.testing.assert_close(labels[:, -1:], obs["aux"])
+    st = env.task.read(env.sim)
+    err = quat_angle(st.obj_quat, env.task.target_quat)
+    torch.testing.assert_close(obs["aux"][:, 0], 0.4 - err)
+    env.close()

@@ -13,12 +13,19 @@ here.
 with C values each: x, y, z and a source id, :mod:`dexrl.tasks.visual_points`), then the
 other groups (proprioception), which are normalised as rsl_rl does. The latent fed to the RNN
 is [point feature, normalised proprioception].
+
+The student says "done" through one more output, an auxiliary head that regresses the
+orientation error: the teacher does not act on it, so the teacher is wrapped
+(:class:`MLPTeacherWithErrorLabel`) to label it with tol − error (rad), which the env gives
+as the privileged ``aux`` group. The student's last output is thus its estimate of tol −
+error, and the env reads it as the done action: positive when it believes the object is
+within the tolerance.
 """
 
 from __future__ import annotations
 
 import torch
-from rsl_rl.models import RNNModel
+from rsl_rl.models import MLPModel, RNNModel
 from rsl_rl.modules import EmpiricalNormalization
 from torch import nn
 
@@ -90,3 +97,33 @@ class PointRNNModel(RNNModel):
         if self._proprio_normalization and len(self.obs_groups) > 1:
             rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
             self.proprio_normalizer.update(rest)
+
+
+# ------------------------------------------------------------------ the "done" label
+class _ErrorLabel:
+    """Mixin: the wrapped teacher acts as trained and appends the env's ``aux`` observation
+    (tol − orientation error, rad, privileged) as one more output, the label of the student's
+    auxiliary head. Its parameters are exactly the teacher's (the PPO checkpoint loads
+    strictly); only ``output_dim`` is one less than the env's action count."""
+
+    label_group = "aux"
+
+    def __init__(self, obs, obs_groups, obs_set, output_dim, *args, **kwargs) -> None:
+        if self.label_group not in obs.keys():
+            raise ValueError(
+                f"the done label needs the env's '{self.label_group}' observation group "
+                "(visual-reorient: --set done_action=true)"
+            )
+        super().__init__(obs, obs_groups, obs_set, output_dim - 1, *args, **kwargs)
+
+    def forward(self, obs, masks=None, hidden_state=None, stochastic_output=False):
+        act = super().forward(obs, masks, hidden_state, stochastic_output)
+        return torch.cat((act, obs[self.label_group].to(act.dtype)), -1)
+
+
+class MLPTeacherWithErrorLabel(_ErrorLabel, MLPModel):
+    """An MLP teacher (rsl-ppo with ``rnn_type=none``) with the error label appended."""
+
+
+class RNNTeacherWithErrorLabel(_ErrorLabel, RNNModel):
+    """A recurrent teacher with the error label appended."""

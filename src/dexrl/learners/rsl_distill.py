@@ -40,6 +40,10 @@ class Config:
     ``points``); "" for a plain RNN/MLP student."""
     point_features: tuple[int, ...] = (64, 128, 256)
     """Widths of the PointNet's shared per-point layers (``point_group`` only)."""
+    done_label: bool = False
+    """The student's last action is an auxiliary head labelled with the env's ``aux`` group
+    (tol − orientation error), which the env reads as its done action (visual-reorient with
+    ``done_action=true``); the teacher acts on the other actions."""
     rnn_type: str = "lstm"
     """Recurrent layer of the student: "lstm" or "gru" ("none": a plain MLP student)."""
     rnn_hidden_dim: int = 1024
@@ -123,13 +127,23 @@ def student_groups(cfg: Config) -> list[str]:
     return ([cfg.point_group] if cfg.point_group else []) + [cfg.student_obs_group]
 
 
+def teacher_model_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config) -> dict:
+    """The teacher's rsl_rl model config, exactly as trained (with ``done_label``: wrapped to
+    append the error label, :mod:`dexrl.learners.point_student`)."""
+    model = rsl_ppo.train_cfg(teacher_cfg)["actor"]
+    if cfg.done_label:
+        kind = "RNN" if model["class_name"] == "RNNModel" else "MLP"
+        model["class_name"] = f"dexrl.learners.point_student:{kind}TeacherWithErrorLabel"
+    return model
+
+
 def train_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config, multi_gpu: dict | None = None) -> dict:
     """Config + the teacher run's learner config → rsl_rl ``train_cfg`` of ``Distillation``."""
     return {
         "num_steps_per_env": cfg.num_steps_per_env,
         "obs_groups": {"student": student_groups(cfg), "teacher": [cfg.teacher_obs_group]},
         "student": student_cfg(cfg),
-        "teacher": rsl_ppo.train_cfg(teacher_cfg)["actor"],  # the teacher exactly as trained
+        "teacher": teacher_model_cfg(cfg, teacher_cfg),
         "algorithm": {
             "class_name": "Distillation",
             "num_learning_epochs": cfg.num_learning_epochs,

@@ -180,7 +180,9 @@ class VisualReorientConfig:
     target_pos: tuple[float, float, float] = (0.16, 0.0, 0.06)
     """Where the target marker is drawn (m, world; visual only)."""
     done_action: bool = False
-    """One more action: a value > 0 declares the episode done (terminated, FINISHED)."""
+    """One more action: a value > 0 declares the episode done (terminated, FINISHED). Adds the
+    observation group ``aux``: tol − orientation error (rad), privileged, the label of a
+    student's done head (rsl-distill ``done_label``)."""
     randomization: Randomization = field(default_factory=Randomization)
     scene: VisualSceneConfig = field(default_factory=VisualSceneConfig)
 
@@ -728,6 +730,7 @@ class VisualReorientTask:
             op = op + rz.obs_noise * torch.randn(op.shape, generator=self._gen, device=dev)
         span = self.joint_hi - self.joint_lo
         jn = 2.0 * (jp - self.joint_lo) / span - 1.0
+        last = self.last_action[:, : self.ctrl.shape[1]]  # the joints' (not the done entry)
         tn = 2.0 * (self.target - self.ctrl_lo) / (self.ctrl_hi - self.ctrl_lo) - 1.0
         rel = quat_mul(st.obj_quat, quat_conj(self.target_quat))
         rel = rel * torch.where(rel[:, :1] < 0, -1.0, 1.0)  # one of ±q: w ≥ 0
@@ -738,21 +741,24 @@ class VisualReorientTask:
             (self.shape_extent[self.shape], self.mass[:, None], self.friction[:, None]), -1
         )
         policy = torch.cat(
-            (jn, 0.1 * st.joint_vel, tn, self.last_action, op, st.obj_quat, self.target_quat,
+            (jn, 0.1 * st.joint_vel, tn, last, op, st.obj_quat, self.target_quat,
              rel, up, st.obj_linvel, 0.1 * st.obj_angvel, tips, st.tip_touch,
              st.on_table[:, None], shape, left[:, None]),
             -1,
         )  # fmt: skip
         out = {"policy": policy, "critic": policy, "teacher": policy}
+        if self.cfg.done_action:
+            err = quat_angle(st.obj_quat, self.target_quat)
+            out["aux"] = (self.cfg.success_tolerance - err)[:, None]
         if self.depth is not None:
             gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
                 self._cpu_gen)  # fmt: skip
             pts = self.depth(self.sim, self.clouds, self.target_quat, self.shape, gen)
             out["points"] = pts.flatten(1)
-            out["student"] = torch.cat((jn, tn, self.last_action), -1)
+            out["student"] = torch.cat((jn, tn, last), -1)
         elif self.clouds is not None:
             pts = self.clouds(st.body_pos, st.body_quat, st.obj_pos, st.obj_quat,
                               self.target_quat, self.shape, self._gen)  # fmt: skip
             out["points"] = pts.flatten(1)
-            out["student"] = torch.cat((jn, tn, self.last_action), -1)
+            out["student"] = torch.cat((jn, tn, last), -1)
         return out
