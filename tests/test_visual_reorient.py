@@ -334,6 +334,17 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path):
     assert main(["eval", str(run), *ev]) == 0
     res = json.loads((run / "eval" / "trained.json").read_text())["all"]
     assert res["episodes"] == 2
+    # stage 2: rendered depth clouds, fine-tuned from the stage-1 student
+    stage2 = ["obs=depth-points" if a == "obs=synthetic-points" else a for a in student]
+    stage2[stage2.index("--name") + 1] = "stage2"
+    stage2 += ["--set", "depth_points=16", "--set", "depth_width=16",
+               "--set", f"init_student={run}"]  # fmt: skip
+    assert main(stage2) == 0
+    from dexrl.runs.lifecycle import Run
+
+    a = Run.open(run).load_checkpoint()["student_state_dict"]
+    b = Run.open(tmp_path / "visual-reorient" / "stage2").load_checkpoint()["student_state_dict"]
+    assert a.keys() == b.keys() and not all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_depth_points_back_project_onto_the_scene():

@@ -40,6 +40,10 @@ class Config:
     ``points``); "" for a plain RNN/MLP student."""
     point_features: tuple[int, ...] = (64, 128, 256)
     """Widths of the PointNet's shared per-point layers (``point_group`` only)."""
+    init_student: str = ""
+    """Run folder of an rsl-distill run whose student (its ``latest.pt``) initialises this
+    one: Visual Dexterity's stage 2 on rendered clouds fine-tuned from the stage-1 student on
+    synthetic ones (the networks must match; a resumed run keeps its own weights)."""
     done_label: bool = False
     """The student's last action is an auxiliary head labelled with the env's ``aux`` group
     (tol − orientation error), which the env reads as its done action (visual-reorient with
@@ -80,6 +84,9 @@ class Config:
     def __post_init__(self) -> None:
         if self.teacher:  # no file access here: Run.open must work when the teacher is gone
             object.__setattr__(self, "teacher", os.path.abspath(os.path.expanduser(self.teacher)))
+        if self.init_student:
+            path = os.path.abspath(os.path.expanduser(self.init_student))
+            object.__setattr__(self, "init_student", path)
         if self.rnn_type not in ("lstm", "gru", "none"):
             raise ValueError(f"rnn_type must be 'lstm', 'gru' or 'none', got {self.rnn_type!r}")
         if self.point_group and self.rnn_type == "none":
@@ -210,6 +217,22 @@ def load_teacher(alg: Distillation, teacher) -> int:
     return int(ck["iteration"])
 
 
+def load_student(alg: Distillation, path: str) -> None:
+    """The student of the rsl-distill run at ``path`` (its ``latest.pt``) into ``alg``."""
+    from dexrl.runs.lifecycle import Run
+
+    if not Path(path).is_dir():
+        raise CheckpointError(f"init_student run folder '{path}' does not exist")
+    src = Run.open(path)
+    if src.learner != "rsl-distill":
+        raise CheckpointError(f"init_student '{path}' is a {src.learner} run, not rsl-distill")
+    ck = src.load_checkpoint()
+    try:
+        alg.student.load_state_dict(ck["student_state_dict"], strict=True)
+    except (RuntimeError, KeyError) as e:
+        raise CheckpointError(f"init_student '{path}' does not fit this student ({e})") from e
+
+
 # ---------------------------------------------------------------------------------- ckpts
 def load_actor(run, env, checkpoint: str | None = None):
     """The trained student (rsl_rl model) of ``run`` for ``env``, in eval mode (the teacher's
@@ -254,6 +277,8 @@ def train(run, args) -> int:
     def build(env, device, multi_gpu):
         alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
         teacher_it = load_teacher(alg, teacher)
+        if cfg.init_student:  # a resumed run's checkpoint overrides this afterwards
+            load_student(alg, cfg.init_student)
         return rsl_loop.Algorithm(
             alg, {"student": True, "teacher": True, "optimizer": True}, synced=alg.student,
             banner=f"distilling {teacher.dir} (iteration {teacher_it}) into a student on "
