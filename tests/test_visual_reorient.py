@@ -266,7 +266,9 @@ def test_cli_train_eval_plot(tmp_path):
     assert res["objects"]
     assert main(["eval", str(run), *ev, "--policy", "random", "--objects", "held-out"]) == 0
     assert (run / "eval" / "random-held-out.json").is_file()
+    assert len(res["episodes"]["final_angle"]) == 2 and len(res["episodes"]["object"]) == 2
     assert main(["plot", str(run)]) == 0
+    assert (run / "plots" / "violin_orientation_error.png").is_file()
     assert main(["train", "visual-reorient", "--run-dir", str(tmp_path), "--name", "bad",
                  "--set", "objects=test"]) == 2  # fmt: skip
     assert not (tmp_path / "visual-reorient" / "bad").exists()

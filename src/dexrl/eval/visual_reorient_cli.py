@@ -127,7 +127,11 @@ def evaluate(make_env: Callable[[int], object], make_actor: Callable[[object, in
         sel = merged["object_id"] == oid
         name = names[int(oid)] if int(oid) < len(names) else str(int(oid))
         per_object[name] = summarise({k: v[sel] for k, v in merged.items()})
-    return {"seeds": rows, "all": {"seed": "all", **summarise(merged)}, "objects": per_object}
+    episodes = {k: [float(x) for x in merged[k]] for k in ("final_angle", "success")}
+    episodes["object"] = [names[int(o)] if int(o) < len(names) else str(int(o))
+                          for o in merged["object_id"]]  # fmt: skip
+    return {"seeds": rows, "all": {"seed": "all", **summarise(merged)}, "objects": per_object,
+            "episodes": episodes}  # fmt: skip
 
 
 def markdown_table(result: dict, title: str = "") -> str:
@@ -223,15 +227,48 @@ def eval_main(target: str, argv: list[str]) -> int:
     return 0
 
 
+def violin(results: dict[str, dict], out: Path, title: str = "") -> Path:
+    """The paper's violin plot: the distribution of the orientation error at the episode's end
+    (with a done action: when the policy said done), one violin per evaluation, 0.4 rad marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(results)
+    data = [np.asarray(results[k]["episodes"]["final_angle"]) for k in labels]
+    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(labels), 4.0))
+    ax.violinplot(data, showmedians=True)
+    ax.axhline(0.4, color="k", lw=0.8, ls="--", label="success (0.4 rad)")
+    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("orientation error at the end (rad)")
+    ax.set_title(title or "orientation error per evaluation")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def plot_main(run_dirs: list[str], argv: list[str]) -> int:
     from dexrl.eval import plots
 
-    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="training curves")
+    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="training curves, and "
+                                "a violin plot of the evaluations in RUN/eval/")  # fmt: skip
     p.add_argument("--out", default=None, help="folder for PNGs (default: FIRST_RUN/plots)")
     args = p.parse_args(argv)
     out = Path(args.out) if args.out else Path(run_dirs[0]) / "plots"
     for w in plots.training_curves(run_dirs, out, curves=CURVES):
         print(f"dexrl: wrote {w}")
+    results = {}
+    for rd in run_dirs:
+        for f in sorted((Path(rd) / "eval").glob("*.json")):
+            r = json.loads(f.read_text())
+            if "episodes" in r:
+                results[f"{Path(rd).name}/{f.stem}" if len(run_dirs) > 1 else f.stem] = r
+    if results:
+        print(f"dexrl: wrote {violin(results, out / 'violin_orientation_error.png')}")
     return 0
 
 
