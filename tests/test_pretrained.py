@@ -242,3 +242,27 @@ def test_the_shipped_hifun_policy_pulls_the_handle_out():
 def test_the_shipped_hifun_policy_turns_the_chuck():
     infos = _hifun_episodes(pretrained.load("hifun/unscrew"), (10_000, 10_001, 10_002))
     assert sum(i["success"] for i in infos) >= 2, infos
+
+
+def test_the_shipped_rotate_z_policy_turns_the_cube():
+    """pretrained:rotate-z/shadow-like turns the cube about +z well beyond random actions,
+    over the same 100 steps of the same 8 worlds."""
+    import torch
+
+    from dexrl.eval import play
+    from dexrl.learners import rsl_ppo
+
+    run, _ = pretrained.open_target("pretrained:rotate-z/shadow-like")
+    cfg = pretrained.eval_task_config(run.cfg.task)
+    turned = {}
+    for who in ("trained", "random"):
+        env = rsl_ppo.make_env(run, 8, 42, threads=1, task_cfg=cfg)
+        actor = play.make_actor(run, who, env, 42)
+        obs, total = env.get_observations(), torch.zeros(8)
+        with torch.inference_mode():
+            for _ in range(100):
+                obs, _, _, ex = env.step(actor(obs))
+                total += ex["metrics"]["angvel_z"] * env.control_dt
+        env.close()
+        turned[who] = float(total.mean())
+    assert turned["trained"] > 0.3 and turned["trained"] > 3 * max(turned["random"], 0.05)
