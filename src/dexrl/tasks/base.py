@@ -54,3 +54,30 @@ class StepResult:
     truncated: torch.Tensor
     reason: torch.Tensor
     metrics: dict[str, torch.Tensor] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------- config checks
+def check_finite(cfg) -> None:
+    """Refuse a task config with a non-finite float field, naming it."""
+    import math
+    from dataclasses import fields
+
+    for f in fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"{type(cfg).__name__}.{f.name} must be finite, got {v}")
+
+
+def check_weights(weights: dict[str, float], terms: tuple[str, ...]) -> None:
+    """Refuse reward weights that do not name exactly ``terms``, or that are not finite
+    magnitudes (terms carry their sign; 0 disables a term)."""
+    import math
+
+    if set(weights) != set(terms):
+        raise ValueError(f"weights must name exactly the terms {list(terms)}, got {list(weights)}")
+    bad = {k: v for k, v in weights.items() if not math.isfinite(v) or v < 0}
+    if bad:
+        raise ValueError(
+            f"weights are magnitudes (terms carry their sign) and must be finite and >= 0 "
+            f"(0 disables a term), got {bad}"
+        )

@@ -9,7 +9,6 @@ task contract of :mod:`dexrl.envs.core`). The env reads the simulator into a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
@@ -19,6 +18,7 @@ import torch
 from dexrl.models.hands import HandSpec
 from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, reorient_scene
 from dexrl.tasks.base import EndReason, Reset, StepResult
+from dexrl.tasks.curriculum import TargetCurriculum
 from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public names
     PRESETS,
     REWARD_TERMS,
@@ -26,7 +26,7 @@ from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public name
     grasp_fraction,
     target_position,
 )
-from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat, turned_quat
+from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
 
 
 @dataclass
@@ -43,7 +43,7 @@ class ReorientState:
     touch: torch.Tensor  # [N, F]
 
 
-class ReorientTask:
+class ReorientTask(TargetCurriculum):
     """Targets, counters and the maths of the reorientation task for N worlds."""
 
     name = "reorient"
@@ -191,45 +191,6 @@ class ReorientTask:
         o = self.obj_qadr
         cols = torch.cat((self.joint_qadr, torch.arange(o, o + 7, device=dev)))
         return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl)
-
-    def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """New targets [n, 4] for objects at orientations ``current`` [n, 4] (see
-        ReorientConfig.target_max_angle)."""
-        n, dev = current.shape[0], self.device
-        if self.target_max_angle >= math.pi:
-            return random_quat(n, generator, dtype=torch.float32, device=dev)
-        hi = self.target_max_angle
-        easiest = self.cfg.success_tolerance + 0.05
-        lo = min(hi, easiest if self.cfg.target_sampling == "keep-easy" else max(easiest, hi / 2))
-        return turned_quat(current, lo, hi, generator)
-
-    # ---------------------------------------------------------------------------- curriculum
-    def desynchronise(self, generator: torch.Generator) -> None:
-        """Spread the worlds over the per-target clock (training), so that they do not all
-        time out together."""
-        high = self.cfg.steps_per_target
-        self.steps_on_target[:] = torch.randint(
-            0, high, (self.num_envs,), generator=generator, device=self.device
-        )
-
-    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
-        """Called by the learner once per iteration with the iteration's figures; widens the
-        target range when enough targets were reached. Returns what to log: the share of the
-        targets that ended (reached, dropped or timed out) that were reached, and the range."""
-        r = stats.get("metrics/targets_reached", 0.0)
-        f = stats.get("metrics/targets_failed", 0.0)
-        reached = r / (r + f) if r + f > 0 else 0.0
-        step = self.cfg.curriculum_step
-        if step > 0 and reached > self.cfg.curriculum_threshold:
-            self.target_max_angle = min(math.pi, self.target_max_angle + step)
-        return {"targets_reached": reached, "target_max_angle": self.target_max_angle}
-
-    def state_dict(self) -> dict[str, float]:
-        """Training state that a checkpoint keeps (the curriculum)."""
-        return {"target_max_angle": self.target_max_angle}
-
-    def load_state_dict(self, state: dict[str, float]) -> None:
-        self.target_max_angle = float(state.get("target_max_angle", self.target_max_angle))
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:

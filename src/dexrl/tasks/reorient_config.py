@@ -4,12 +4,13 @@ grasp posture (docs/tasks/reorient.md)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from dexrl.models.hands import PALM, HandSpec
 from dexrl.models.scenes import ReorientSceneConfig
+from dexrl.tasks.base import check_finite, check_weights
 
 REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")
 TARGET_SAMPLING = ("upper-half", "keep-easy")
@@ -77,10 +78,7 @@ class ReorientConfig:
     scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not np.isfinite(v):
-                raise ValueError(f"ReorientConfig.{f.name} must be finite, got {v}")
+        check_finite(self)
         if not 0 < self.action_ema <= 1:
             raise ValueError(f"action_ema must be in (0, 1], got {self.action_ema}")
         if self.steps_per_target < 1 or self.max_episode_steps < 1:
@@ -101,16 +99,7 @@ class ReorientConfig:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         if self.relative_step <= 0:
             raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
-        if set(self.weights) != set(REWARD_TERMS):
-            raise ValueError(
-                f"weights must name exactly the terms {list(REWARD_TERMS)}, got {list(self.weights)}"
-            )
-        bad = {k: v for k, v in self.weights.items() if not np.isfinite(v) or v < 0}
-        if bad:
-            raise ValueError(
-                f"weights are magnitudes (terms carry their sign) and must be finite and >= 0 "
-                f"(0 disables a term), got {bad}"
-            )
+        check_weights(self.weights, REWARD_TERMS)
 
 
 def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, float, float]:

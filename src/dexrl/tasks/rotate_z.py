@@ -16,16 +16,15 @@ task's own.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import mujoco
-import numpy as np
 import torch
 
 from dexrl.models.hands import HandSpec
 from dexrl.models.scenes import TARGET_BODY, ReorientSceneConfig, reorient_scene
-from dexrl.tasks.base import EndReason, Reset, StepResult
+from dexrl.tasks.base import EndReason, Reset, StepResult, check_finite, check_weights
 from dexrl.tasks.reorient import ReorientState, ReorientTask
 from dexrl.tasks.reorient_config import grasp_fraction, target_position  # noqa: F401 - shared
 from dexrl.tasks.rotations import quat_mul, quat_rotate
@@ -92,10 +91,7 @@ class RotateZConfig:
     target_max_angle: ClassVar[float] = math.pi
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not np.isfinite(v):
-                raise ValueError(f"RotateZConfig.{f.name} must be finite, got {v}")
+        check_finite(self)
         if self.omega_source not in ("state", "finite_difference"):
             raise ValueError(
                 f"omega_source must be 'state' or 'finite_difference', got {self.omega_source!r}"
@@ -116,13 +112,7 @@ class RotateZConfig:
             raise ValueError("action_ema must be in (0, 1] and relative_step > 0")
         if not 0 <= self.grasp_flex <= 1 or not 0 <= self.grasp_noise <= 1:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
-        if set(self.weights) != set(REWARD_TERMS):
-            raise ValueError(
-                f"weights must name exactly the terms {list(REWARD_TERMS)}, got {list(self.weights)}"
-            )
-        bad = {k: v for k, v in self.weights.items() if not np.isfinite(v) or v < 0}
-        if bad:
-            raise ValueError(f"weights are magnitudes and must be finite and >= 0, got {bad}")
+        check_weights(self.weights, REWARD_TERMS)
 
 
 # "paper": there is no one paper for this task on these hands; it is the reorientation

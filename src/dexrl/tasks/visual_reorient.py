@@ -20,7 +20,7 @@ that contract:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -38,14 +38,14 @@ from dexrl.models.visual_scene import (
     VisualSceneConfig,
     visual_scene,
 )
-from dexrl.tasks.base import EndReason, Reset, StepResult
+from dexrl.tasks.base import EndReason, Reset, StepResult, check_finite, check_weights
+from dexrl.tasks.curriculum import TargetCurriculum
 from dexrl.tasks.rotations import (
     quat_angle,
     quat_conj,
     quat_mul,
     quat_rotate,
     random_quat,
-    turned_quat,
 )
 
 REWARD_TERMS = ("success", "rot", "fingertip", "energy", "pushed", "table", "tip_height", "drop")
@@ -187,10 +187,7 @@ class VisualReorientConfig:
     scene: VisualSceneConfig = field(default_factory=VisualSceneConfig)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not np.isfinite(v):
-                raise ValueError(f"VisualReorientConfig.{f.name} must be finite, got {v}")
+        check_finite(self)
         if self.start_orientation not in ("stable", "uniform"):
             raise ValueError(
                 f"start_orientation must be 'stable' or 'uniform', got {self.start_orientation!r}"
@@ -199,13 +196,7 @@ class VisualReorientConfig:
             raise ValueError(f"objects must be one of {OBJECT_SPLITS}, got {self.objects!r}")
         if self.obs not in OBS_MODES:
             raise ValueError(f"obs must be one of {OBS_MODES}, got {self.obs!r}")
-        if set(self.weights) != set(REWARD_TERMS):
-            raise ValueError(
-                f"weights must name exactly the terms {list(REWARD_TERMS)}, got {list(self.weights)}"
-            )
-        bad = {k: v for k, v in self.weights.items() if not np.isfinite(v) or v < 0}
-        if bad:
-            raise ValueError(f"weights are magnitudes and must be finite and >= 0, got {bad}")
+        check_weights(self.weights, REWARD_TERMS)
         if self.steps_per_target < 1 or self.max_episode_steps < 1 or self.support_steps < 0:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
@@ -288,7 +279,7 @@ class VisualState:
     body_quat: torch.Tensor | None = None
 
 
-class VisualReorientTask:
+class VisualReorientTask(TargetCurriculum):
     """See the module doc string."""
 
     @staticmethod
@@ -596,37 +587,6 @@ class VisualReorientTask:
         o = self.obj_qadr
         cols = torch.cat((self.joint_qadr, torch.arange(o, o + 7, device=dev)))
         return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl)
-
-    def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """Targets [n, 4] for objects at ``current`` (see VisualReorientConfig.target_max_angle)."""
-        if self.target_max_angle >= math.pi:
-            return random_quat(current.shape[0], generator, dtype=torch.float32,
-                               device=self.device)  # fmt: skip
-        hi = self.target_max_angle
-        lo = min(hi, max(self.cfg.success_tolerance + 0.05, hi / 2))
-        return turned_quat(current, lo, hi, generator)
-
-    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
-        """Once per training iteration: widen the target range when more than
-        curriculum_threshold of the targets that ended were reached; returns what to log."""
-        r = stats.get("metrics/targets_reached", 0.0)
-        f = stats.get("metrics/targets_failed", 0.0)
-        reached = r / (r + f) if r + f > 0 else 0.0
-        step = self.cfg.curriculum_step
-        if step > 0 and reached > self.cfg.curriculum_threshold:
-            self.target_max_angle = min(math.pi, self.target_max_angle + step)
-        return {"targets_reached": reached, "target_max_angle": self.target_max_angle}
-
-    def state_dict(self) -> dict[str, float]:
-        return {"target_max_angle": self.target_max_angle}
-
-    def load_state_dict(self, state: dict[str, float]) -> None:
-        self.target_max_angle = float(state.get("target_max_angle", self.target_max_angle))
-
-    def desynchronise(self, generator: torch.Generator) -> None:
-        """Spread the worlds over the per-target clock (training)."""
-        self.steps_on_target[:] = torch.randint(0, self.cfg.steps_per_target, (self.num_envs,),
-                                                generator=generator, device=self.device)  # fmt: skip
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,61 @@
+"""The target curriculum that the reorientation tasks share (reorient, visual-reorient).
+
+Targets are drawn near the object's orientation first and the range widens as they are
+reached: a training device, not the protocol (evaluation sets ``target_max_angle`` = π,
+uniform SO(3) targets).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from dexrl.tasks.rotations import random_quat, turned_quat
+
+
+class TargetCurriculum:
+    """Mixin of a task with per-target clocks and SO(3) targets. The task sets
+    ``target_max_angle``, ``steps_on_target`` [N], ``num_envs`` and ``device``; its ``cfg``
+    has ``success_tolerance``, ``steps_per_target``, ``curriculum_step``,
+    ``curriculum_threshold`` and optionally ``target_sampling`` ("upper-half" or
+    "keep-easy"); its metrics have ``targets_reached`` and ``targets_failed``."""
+
+    def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """New targets [n, 4] for objects at orientations ``current`` [n, 4]: uniform on SO(3)
+        at ``target_max_angle`` = π, else ``current`` turned about a random axis by
+        U(lo, target_max_angle), lo = max(tol + 0.05, θ/2) ("upper-half") or tol + 0.05
+        ("keep-easy")."""
+        if self.target_max_angle >= math.pi:
+            return random_quat(current.shape[0], generator, dtype=torch.float32,
+                               device=self.device)  # fmt: skip
+        hi = self.target_max_angle
+        easiest = self.cfg.success_tolerance + 0.05
+        keep_easy = getattr(self.cfg, "target_sampling", "upper-half") == "keep-easy"
+        lo = min(hi, easiest if keep_easy else max(easiest, hi / 2))
+        return turned_quat(current, lo, hi, generator)
+
+    def desynchronise(self, generator: torch.Generator) -> None:
+        """Spread the worlds over the per-target clock (training), so that they do not all
+        time out together."""
+        self.steps_on_target[:] = torch.randint(0, self.cfg.steps_per_target, (self.num_envs,),
+                                                generator=generator, device=self.device)  # fmt: skip
+
+    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
+        """Called by the learner once per iteration with the iteration's figures; widens the
+        target range when enough targets were reached. Returns what to log: the share of the
+        targets that ended (reached, dropped or timed out) that were reached, and the range."""
+        r = stats.get("metrics/targets_reached", 0.0)
+        f = stats.get("metrics/targets_failed", 0.0)
+        reached = r / (r + f) if r + f > 0 else 0.0
+        step = self.cfg.curriculum_step
+        if step > 0 and reached > self.cfg.curriculum_threshold:
+            self.target_max_angle = min(math.pi, self.target_max_angle + step)
+        return {"targets_reached": reached, "target_max_angle": self.target_max_angle}
+
+    def state_dict(self) -> dict[str, float]:
+        """Training state that a checkpoint keeps (the curriculum)."""
+        return {"target_max_angle": self.target_max_angle}
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        self.target_max_angle = float(state.get("target_max_angle", self.target_max_angle))
