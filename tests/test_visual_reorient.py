@@ -290,7 +290,7 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     # the base frame: the hand upside down, H above the table (x, y, z) → (x, −y, H − z)
     centre = torch.stack((st.obj_pos[:, 0], -st.obj_pos[:, 1], H - st.obj_pos[:, 2]), -1)
     d = (pts[:, h : h + k, :3] - centre[:, None]).norm(dim=-1)
-    radius = task.shape_radius[task.shape]
+    radius = torch.tensor([s.radius for s in objects_mod.objects("all")])[task.shape]
     assert bool((d <= radius[:, None] + 1e-4).all())  # on the object
     tips = st.tip_pos
     tips_b = torch.stack((tips[..., 0], -tips[..., 1], H - tips[..., 2]), -1)
@@ -350,26 +350,31 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path):
 
 
 def test_depth_points_back_project_onto_the_scene():
-    """Stage 2: the rendered depth's points lie on the table or on the bodies; with the object
-    hidden nowhere, some land on it."""
+    """Stage 2: every rendered depth point lies on something the camera can see: the table
+    top, the object, the target marker or the hand (near its forward-kinematics points); and
+    each world's object is seen."""
     e = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
                           obs="depth-points", depth_noise=0.0, depth_dropout=0.0,
                           preset_name="cpu")  # fmt: skip
     task = e.task
-    n_cam = task.cfg.depth_points
-    obs = e.get_observations()
-    pts = obs["points"].view(2, -1, 4)
-    assert pts.shape[1] == n_cam + task.cfg.points_hand + task.cfg.points_object
+    n_cam, n_hand = task.cfg.depth_points, task.cfg.points_hand
+    pts = e.get_observations()["points"].view(2, -1, 4)
+    assert pts.shape[1] == n_cam + n_hand + task.cfg.points_object
     H = task.cfg.scene.hand_height
-    cam = pts[:, :n_cam, :3]
-    world = torch.stack((cam[..., 0], -cam[..., 1], H - cam[..., 2]), -1)
+
+    def world(p):  # base frame → world: (x, y, z) → (x, −y, H − z)
+        return torch.stack((p[..., 0], -p[..., 1], H - p[..., 2]), -1)
+
+    cam, hand = world(pts[:, :n_cam, :3]), world(pts[:, n_cam : n_cam + n_hand, :3])
     st = e.state()
-    on_table = world[..., 2].abs() < 2e-3
-    near_obj = (world - st.obj_pos[:, None]).norm(dim=-1) <= task.shape_radius[task.shape][:, None]
-    assert bool(near_obj.any(-1).all())  # the camera sees each world's object
-    tips = (world[:, :, None] - st.tip_pos[:, None]).norm(dim=-1).amin(-1) < 0.08
-    assert float((on_table | near_obj | tips | (world[..., 2] > 0.02)).float().mean()) == 1.0
-    assert bool((world[..., 2] > -2e-3).all())  # nothing below the table
+    radius = torch.tensor([s.radius for s in objects_mod.objects("all")])[task.shape][:, None]
+    on_table = cam[..., 2].abs() < 2e-3
+    on_obj = (cam - st.obj_pos[:, None]).norm(dim=-1) <= radius + 1e-3
+    on_marker = (cam - task.target_pos).norm(dim=-1) <= radius + 1e-3
+    # 128 hand points lie ~3 cm apart on the base plate, the hand's largest surface
+    on_hand = (cam[:, :, None] - hand[:, None]).norm(dim=-1).amin(-1) < 0.035
+    assert bool(on_obj.any(-1).all())  # the camera sees each world's object
+    assert bool((on_table | on_obj | on_marker | on_hand).all())
     e.close()
 
 

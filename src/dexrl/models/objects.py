@@ -672,6 +672,41 @@ def get(name: str, seed: int = 0, n_train: int = 60, n_held_out: int = 20) -> Ob
     )
 
 
+def stable_orientations(
+    shape: ObjectShape, min_prob: float = 0.01
+) -> tuple[np.ndarray, np.ndarray]:
+    """The orientations (wxyz [K, 4], object frame → world) in which ``shape`` rests on a flat
+    table, and their probabilities [K]: trimesh's ``compute_stable_poses`` of its convex hull
+    about its centre of mass (the object frame's origin), those below ``min_prob`` dropped."""
+    transforms, probs = trimesh.poses.compute_stable_poses(
+        shape.mesh().convex_hull, center_mass=np.zeros(3), n_samples=1
+    )
+    keep = probs >= min_prob
+    if not keep.any():
+        keep = probs == probs.max()
+    quats = np.zeros((int(keep.sum()), 4))
+    for q, t in zip(quats, transforms[keep], strict=True):
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(t[:3, :3]).flatten())
+    p = probs[keep]
+    return quats, p / p.sum()
+
+
+@functools.lru_cache(maxsize=16)
+def stable_table(
+    seed: int = 0, n_train: int = 60, n_held_out: int = 20
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`stable_orientations` of every shape of ``object_set(seed, …)``, padded to
+    [S, K, 4] and [S, K] (probability 0 pads), cached (a few seconds for the 84 shapes)."""
+    per = [stable_orientations(s) for s in object_set(seed, n_train, n_held_out)]
+    k = max(len(p) for _, p in per)
+    quats = np.zeros((len(per), k, 4))
+    quats[..., 0] = 1
+    probs = np.zeros((len(per), k))
+    for i, (q, p) in enumerate(per):
+        quats[i, : len(p)], probs[i, : len(p)] = q, p
+    return quats, probs
+
+
 def export(shape: ObjectShape, path: str | Path) -> Path:
     """Write the shape's parts (concatenated) as STL or OBJ, by the path's suffix."""
     path = Path(path)
@@ -982,7 +1017,6 @@ def _object_ids(
 
 def _write(
     field: Callable[[str], np.ndarray],
-    model: mujoco.MjModel,
     table: dict[str, np.ndarray],
     rows: np.ndarray,
     shape_ids: np.ndarray,
@@ -1044,38 +1078,39 @@ def check_slots(
     model: mujoco.MjModel, body: int | str, geoms: Sequence[int | str]
 ) -> tuple[int, np.ndarray]:
     """The object body's id and its slot geom ids, checked as apply_to_batch checks them (a
-    non-simple body, MAX_PARTS colliding mesh slots): once, before write_shapes."""
+    non-simple body, MAX_PARTS colliding mesh slots): once, before :func:`swap_shapes`."""
     return _object_ids(model, body, geoms)
 
 
-def write_shapes(
+def swap_shapes(
     field: Callable[[str], np.ndarray],
+    set_const: Callable[[np.ndarray], None],
     table: dict[str, np.ndarray],
     rows: np.ndarray,
     shape_ids: np.ndarray,
     bid: int,
     gids: np.ndarray,
+    *,
+    before_set_const: Callable[[], None] | None = None,
+    verify: Callable[[str], np.ndarray] | None = None,
 ) -> None:
-    """The first half of a swap through any per-world field accessor (``field(name)`` → a
-    writable [N, ...] array, e.g. ``Sim.model_field``): write table rows ``shape_ids`` into
-    worlds ``rows``. Then run set_const on those worlds and :func:`restore_after_set_const`
-    (apply_to_batch does the three for a mujoco.batch.Batch)."""
-    shape_ids = np.asarray(shape_ids, dtype=np.int64)
+    """The swap, through any per-world field accessor (``field(name)`` → a writable [N, ...]
+    array: ``Batch.expand``, ``Sim.model_field``, or a model's own arrays): write table rows
+    ``shape_ids`` into worlds ``rows``, call ``before_set_const`` (e.g. to randomise the masses
+    just written), run ``set_const(rows)``, write back what set_const resets (geom_rbound),
+    and with ``verify`` (a read accessor) check that every table field kept its value."""
+    rows = np.asarray(rows, dtype=np.int64)
+    shape_ids = np.broadcast_to(np.asarray(shape_ids, dtype=np.int64), rows.shape)
     _check_ids(shape_ids, table)
-    _write(field, None, table, np.asarray(rows, dtype=np.int64), shape_ids, bid, gids)
-
-
-def restore_after_set_const(
-    field: Callable[[str], np.ndarray],
-    table: dict[str, np.ndarray],
-    rows: np.ndarray,
-    shape_ids: np.ndarray,
-    gids: np.ndarray,
-) -> None:
-    """Write back the table fields that set_const resets to the compiled values."""
-    sel = np.ix_(np.asarray(rows, dtype=np.int64), gids)
+    _write(field, table, rows, shape_ids, bid, gids)
+    if before_set_const is not None:
+        before_set_const()
+    set_const(rows)
+    sel = np.ix_(rows, gids)
     for name in _AFTER_SET_CONST:
-        field(name)[sel] = table[name][np.asarray(shape_ids, dtype=np.int64)]
+        field(name)[sel] = table[name][shape_ids]
+    if verify is not None:
+        _verify(verify, table, rows, shape_ids, bid, gids)
 
 
 def apply_to_batch(
@@ -1101,17 +1136,14 @@ def apply_to_batch(
     The object's qpos is its body (object) frame, which the swap leaves alone; reset the
     simulations to start from the new shape's defaults.
     """
-    model = batch.model
-    bid, gids = _object_ids(model, body, geoms)
+    bid, gids = _object_ids(batch.model, body, geoms)
     rows = np.arange(batch.nsim) if ids is None else np.asarray(ids, dtype=np.int64)
-    shape_ids = np.broadcast_to(np.asarray(shape_ids, dtype=np.int64), rows.shape)
-    _check_ids(shape_ids, table)
-    _write(batch.expand, model, table, rows, shape_ids, bid, gids)
-    batch.set_const(None if ids is None else rows.astype(np.int32))
-    sel = np.ix_(rows, gids)
-    for name in _AFTER_SET_CONST:
-        batch.expand(name)[sel] = table[name][shape_ids]
-    _verify(batch.expanded, table, rows, shape_ids, bid, gids)
+
+    def set_const(r: np.ndarray) -> None:
+        batch.set_const(None if ids is None else r.astype(np.int32))
+
+    swap_shapes(batch.expand, set_const, table, rows, shape_ids, bid, gids,
+                verify=batch.expanded)  # fmt: skip
 
 
 def _verify(
@@ -1142,13 +1174,12 @@ def apply_to_model(
 ) -> None:
     """Make a single model show shape table row shape_id (as apply_to_batch, in place)."""
     bid, gids = _object_ids(model, body, geoms, compiled=False)
-    shape_ids = np.array([int(shape_id)])
-    _check_ids(shape_ids, table)
 
     def field(name: str) -> np.ndarray:
         return getattr(model, name)[None]  # a view: writes go to the model
 
-    rows = np.array([0])
-    _write(field, model, table, rows, shape_ids, bid, gids)
-    mujoco.mj_setConst(model, mujoco.MjData(model))
-    _verify(field, table, rows, shape_ids, bid, gids)
+    def set_const(_rows: np.ndarray) -> None:
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+
+    swap_shapes(field, set_const, table, np.array([0]), np.array([int(shape_id)]), bid, gids,
+                verify=field)  # fmt: skip

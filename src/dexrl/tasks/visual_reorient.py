@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 import torch
-import trimesh
 
 from dexrl.models import dclaw
 from dexrl.models import objects as objects_mod
@@ -222,44 +221,6 @@ PRESETS: dict[str, VisualReorientConfig] = {
 }
 
 
-_STABLE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def stable_orientations(shape, min_prob: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """The orientations (wxyz [K, 4], object frame → world) in which ``shape`` rests on a flat
-    table, and their probabilities [K] (trimesh's ``compute_stable_poses`` of its convex hull,
-    about its centre of mass, the object frame's origin), those below ``min_prob`` dropped."""
-    hull = shape.mesh().convex_hull
-    transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=np.zeros(3),
-                                                           n_samples=1)  # fmt: skip
-    keep = probs >= min_prob
-    if not keep.any():
-        keep = probs == probs.max()
-    quats = []
-    for t in transforms[keep]:
-        q = np.zeros(4)
-        mujoco.mju_mat2Quat(q, np.ascontiguousarray(t[:3, :3]).flatten())
-        quats.append(q)
-    p = probs[keep]
-    return np.array(quats), p / p.sum()
-
-
-def _stable_table(shapes: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Every shape's stable orientations, padded to [S, K, 4] and [S, K] (probability 0 pads),
-    cached per set of shapes (a few seconds for the 84 shapes)."""
-    key = tuple(s.name for s in shapes) + (shapes[0].vertices.tobytes()[:64],)
-    if key not in _STABLE:
-        per = [stable_orientations(s) for s in shapes]
-        k = max(len(p) for _, p in per)
-        quats = np.zeros((len(shapes), k, 4))
-        quats[..., 0] = 1
-        probs = np.zeros((len(shapes), k))
-        for i, (q, p) in enumerate(per):
-            quats[i, : len(p)], probs[i, : len(p)] = q, p
-        _STABLE[key] = (quats, probs)
-    return _STABLE[key]
-
-
 @dataclass
 class VisualState:
     joint_pos: torch.Tensor
@@ -343,7 +304,6 @@ class VisualReorientTask(TargetCurriculum):
         self.table_adr = None if self.air else sensor("object_table")
         # the object set: all shapes are in the model; the split picks which a world draws
         shapes = objects_mod.objects("all", seed=cfg.scene.object_seed)
-        self.shape_names = [s.name for s in shapes]
         pick = objects_mod.objects(cfg.objects, seed=cfg.scene.object_seed)
         names = {s.name for s in pick}
         self.split_ids = torch.as_tensor(
@@ -354,15 +314,13 @@ class VisualReorientTask(TargetCurriculum):
         self.table_np = objects_mod.shape_table(shapes, mesh_ids, prefix=prefix, model=model)
         slots = [objects_mod.slot_name(prefix, k) for k in range(objects_mod.MAX_PARTS)]
         self.obj_body, self.obj_geoms_np = objects_mod.check_slots(model, OBJECT_BODY, slots)
-        self.shape_radius = torch.as_tensor([s.radius for s in shapes], dtype=torch.float32,
-                                            device=dev)  # fmt: skip
         # every shape's vertices (object frame = body frame), padded by repeating the first:
         # the lowest point of a rotated shape places it on the table or the support
         verts = [np.asarray(s.vertices, dtype=np.float32) for s in shapes]
         vmax = max(len(v) for v in verts)
         pad = [np.concatenate((v, np.repeat(v[:1], vmax - len(v), 0))) for v in verts]
         self.shape_verts = torch.as_tensor(np.stack(pad), device=dev)
-        quats, probs = _stable_table(tuple(shapes))
+        quats, probs = objects_mod.stable_table(cfg.scene.object_seed)
         self.stable_quat = torch.as_tensor(quats, dtype=torch.float32, device=dev)
         self.stable_prob = torch.as_tensor(probs, dtype=torch.float32, device=dev)
         self.shape_extent = torch.as_tensor(np.stack([s.extent for s in shapes]),
@@ -423,9 +381,6 @@ class VisualReorientTask(TargetCurriculum):
         self.randomized = cfg.randomization.enabled
 
     # ---------------------------------------------------------------------------- model fields
-    def _field(self, name: str) -> torch.Tensor:
-        return self.sim.model_field(name)
-
     def _write_world_fields(self, ids: torch.Tensor, generator: torch.Generator) -> None:
         """Shape and randomised parameters of rows ``ids`` → per-world model fields, then
         ``set_const`` on those rows (the masses feed derived constants)."""
@@ -447,36 +402,40 @@ class VisualReorientTask(TargetCurriculum):
         def field(name):
             return self.sim.model_field(name).numpy()
 
-        objects_mod.write_shapes(field, t, rows, sh, self.obj_body, self.obj_geoms_np)
-        # the target marker shows the same shape (visual geoms only)
-        sel = np.ix_(rows, self.target_geoms_np)
-        for name in ("geom_dataid", "geom_pos", "geom_quat", "geom_size"):
-            field(name)[sel] = t[name][sh]
-        field("geom_rgba")[sel] = [0.2, 0.85, 0.3, 0.35]
-        field("geom_rgba")[sel + (slice(3, 4),)] = 0.35 * t["geom_used"][sh][..., None]
-        # randomised physics: friction, mass (inertia scaled with it), gains, damping, gravity
-        fr = torch.as_tensor(t["friction"][sh], device=dev, dtype=torch.float32) * u(rz.friction)
-        self.friction[ids] = fr
-        slot = np.ix_(rows, self.obj_geoms_np)
-        field("geom_friction")[slot + (0,)] = fr.cpu().numpy()[:, None]
-        m = u(rz.mass).cpu().numpy()
-        b = self.obj_body
-        field("body_mass")[rows, b] = t["body_mass"][sh] * m
-        field("body_inertia")[rows, b] = t["body_inertia"][sh] * m[:, None]
-        self.mass[ids] = torch.as_tensor(t["body_mass"][sh] * m, dtype=torch.float32, device=dev)
-        kp = self.kp0 * u(rz.kp, n, self.kp0.numel())
-        self.kp[ids] = kp
-        kp_np = kp.cpu().numpy()
-        field("actuator_gainprm")[rows, :, 0] = kp_np
-        field("actuator_biasprm")[rows, :, 1] = -kp_np
-        d = self.damping0 * u(rz.damping, n, self.damping0.numel())
-        field("dof_damping")[np.ix_(rows, self.damp_dofs_np)] = d.cpu().numpy()
-        grav = self.gravity0.expand(n, 3)
-        if self.randomized and rz.gravity_noise > 0:
-            grav = grav + rz.gravity_noise * torch.randn((n, 3), generator=generator, device=dev)
-        field("opt.gravity")[rows] = grav.cpu().numpy()
-        self.sim.set_const(ids.cpu())
-        objects_mod.restore_after_set_const(field, t, rows, sh, self.obj_geoms_np)
+        def randomise() -> None:
+            """Over the shape's nominal values just written: friction, mass (inertia scaled
+            with it), gains, damping, gravity; and the target marker shows the same shape."""
+            sel = np.ix_(rows, self.target_geoms_np)
+            for name in ("geom_dataid", "geom_pos", "geom_quat", "geom_size"):
+                field(name)[sel] = t[name][sh]
+            field("geom_rgba")[sel] = [0.2, 0.85, 0.3, 0.35]
+            field("geom_rgba")[sel + (slice(3, 4),)] = 0.35 * t["geom_used"][sh][..., None]
+            fr = torch.as_tensor(t["friction"][sh], device=dev, dtype=torch.float32)
+            fr = fr * u(rz.friction)
+            self.friction[ids] = fr
+            field("geom_friction")[np.ix_(rows, self.obj_geoms_np) + (0,)] = (
+                fr.cpu().numpy()[:, None])  # fmt: skip
+            m = u(rz.mass).cpu().numpy()
+            b = self.obj_body
+            field("body_mass")[rows, b] = t["body_mass"][sh] * m
+            field("body_inertia")[rows, b] = t["body_inertia"][sh] * m[:, None]
+            self.mass[ids] = torch.as_tensor(t["body_mass"][sh] * m, dtype=torch.float32,
+                                             device=dev)  # fmt: skip
+            kp = self.kp0 * u(rz.kp, n, self.kp0.numel())
+            self.kp[ids] = kp
+            field("actuator_gainprm")[rows, :, 0] = kp.cpu().numpy()
+            field("actuator_biasprm")[rows, :, 1] = -kp.cpu().numpy()
+            d = self.damping0 * u(rz.damping, n, self.damping0.numel())
+            field("dof_damping")[np.ix_(rows, self.damp_dofs_np)] = d.cpu().numpy()
+            grav = self.gravity0.expand(n, 3)
+            if self.randomized and rz.gravity_noise > 0:
+                grav = grav + rz.gravity_noise * torch.randn((n, 3), generator=generator,
+                                                             device=dev)  # fmt: skip
+            field("opt.gravity")[rows] = grav.cpu().numpy()
+
+        objects_mod.swap_shapes(field, lambda r: self.sim.set_const(torch.as_tensor(r)), t, rows,
+                                sh, self.obj_body, self.obj_geoms_np,
+                                before_set_const=randomise)  # fmt: skip
 
     # ---------------------------------------------------------------------------- reading
     def read(self, sim) -> VisualState:
@@ -557,8 +516,9 @@ class VisualReorientTask(TargetCurriculum):
         q = q + cfg.reset_noise * (2 * rand(n, q.shape[1]) - 1)
         q = torch.maximum(torch.minimum(q, self.joint_hi), self.joint_lo)
         ctrl = torch.maximum(torch.minimum(q, self.ctrl_hi), self.ctrl_lo)
-        quat = random_quat(n, generator, dtype=torch.float32, device=dev)
-        if cfg.start_orientation == "stable":
+        if cfg.start_orientation == "uniform":
+            quat = random_quat(n, generator, dtype=torch.float32, device=dev)
+        else:
             shape = self.shape[ids]
             k = torch.multinomial(self.stable_prob[shape], 1, generator=generator).flatten()
             yaw = 2 * math.pi * rand(n)
@@ -572,7 +532,7 @@ class VisualReorientTask(TargetCurriculum):
         pos[:, :2] = (2 * rand(n, 2) - 1) * cfg.start_pos_noise
         if self.air:  # on the support, whose top is at the shape's lowest point
             pos[:, 2] = cfg.air_start_height
-        else:  # resting on the table in a random orientation (it settles, maybe tipping)
+        else:  # on the table, its lowest point 1 mm above it
             pos[:, 2] = 0.001 - lowest
         self.target_quat[ids] = self.sample_targets(quat, generator)
         self.start_z[ids] = pos[:, 2]
@@ -714,11 +674,10 @@ class VisualReorientTask(TargetCurriculum):
             gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
                 self._cpu_gen)  # fmt: skip
             pts = self.depth(self.sim, self.clouds, self.target_quat, self.shape, gen)
-            out["points"] = pts.flatten(1)
-            out["student"] = torch.cat((jn, tn, last), -1)
         elif self.clouds is not None:
             pts = self.clouds(st.body_pos, st.body_quat, st.obj_pos, st.obj_quat,
                               self.target_quat, self.shape, self._gen)  # fmt: skip
+        if self.clouds is not None:
             out["points"] = pts.flatten(1)
             out["student"] = torch.cat((jn, tn, last), -1)
         return out
