@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from dexrl.models import grasp_scene as gs
+from dexrl.models.scenes import look_at
 from dexrl.tasks import grasp_primitive as gp
 from dexrl.tasks import heightmap as hm
 
@@ -63,15 +64,6 @@ class GraspConfig:
 PRESETS: dict[str, GraspConfig] = {"paper": GraspConfig(), "cpu": GraspConfig()}
 """The grasping env's named settings (the same scene either way; the learner presets
 differ)."""
-
-
-def look_at(pos, target) -> list[float]:
-    """MuJoCo camera ``xyaxes`` looking from ``pos`` at ``target`` (world z up)."""
-    f = np.subtract(target, pos, dtype=float)
-    f /= np.linalg.norm(f)
-    x = np.cross(f, (0.0, 0.0, 1.0))
-    x /= np.linalg.norm(x)
-    return [*x.tolist(), *np.cross(x, f).tolist()]
 
 
 def yaw_of(rotation: int) -> float:

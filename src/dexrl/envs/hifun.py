@@ -32,8 +32,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from dexrl.envs.grasp import look_at
 from dexrl.models import hifun_scene as hs
+from dexrl.models.scenes import look_at
 from dexrl.tasks import hifun as hf
 
 ENV_ID = "dexrl/HiFun-v0"

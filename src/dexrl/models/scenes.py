@@ -215,6 +215,15 @@ def add_touch_sensors(scene: mujoco.MjSpec, hand: HandSpec, radius: float = 0.01
     return names
 
 
+def look_at(pos, target) -> list[float]:
+    """MuJoCo camera ``xyaxes`` looking from ``pos`` at ``target`` (world z up)."""
+    f = np.subtract(target, pos, dtype=float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, (0.0, 0.0, 1.0))
+    x /= np.linalg.norm(x)
+    return [*x.tolist(), *np.cross(x, f).tolist()]
+
+
 def add_visuals(scene: mujoco.MjSpec, lookat=(0.0, 0.04, 0.02)) -> None:
     scene.visual.global_.offwidth = 640
     scene.visual.global_.offheight = 480

@@ -19,11 +19,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import mujoco
-import numpy as np
 
 from dexrl.models import objects as objects_mod
 from dexrl.models.hands import HandSpec
-from dexrl.models.scenes import attach_hand
+from dexrl.models.scenes import add_visuals, attach_hand, look_at
 
 SETTINGS = ("table", "air")
 OBJECT_BODY = "object"
@@ -75,20 +74,6 @@ class VisualSceneConfig:
             raise ValueError(f"camera_fovy must be in [5, 120] degrees, got {self.camera_fovy}")
 
 
-def look_at_quat(pos, target, up=(0.0, 0.0, 1.0)) -> list[float]:
-    """Quaternion (wxyz) of a MuJoCo camera at ``pos`` looking at ``target`` (a camera looks
-    along its −z, with +y up)."""
-    f = np.asarray(target, float) - np.asarray(pos, float)
-    f /= np.linalg.norm(f)
-    x = np.cross(f, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(-f, x)
-    mat = np.stack((x, y, -f), axis=1)
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, mat.flatten())
-    return q.tolist()
-
-
 def palm_quat() -> list[float]:
     """The hand upside down: its +z (palm normal) along world −z (180° about x)."""
     return [0.0, 1.0, 0.0, 0.0]
@@ -103,18 +88,11 @@ def visual_scene(hand: HandSpec, cfg: VisualSceneConfig | None = None) -> mujoco
     scene.option.timestep = 1.0 / (cfg.control_hz * cfg.substeps)
     scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     scene.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-    scene.visual.global_.offwidth = 640
-    scene.visual.global_.offheight = 480
-    scene.visual.headlight.ambient = [0.35, 0.35, 0.35]
-    scene.visual.headlight.diffuse = [0.6, 0.6, 0.6]
-    scene.worldbody.add_light(pos=[0, 0, 1.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
-    scene.worldbody.add_camera(
-        name="side", pos=[0.32, -0.32, 0.24], quat=look_at_quat((0.32, -0.32, 0.24), (0, 0, 0.06))
-    )
+    add_visuals(scene, lookat=(0.0, 0.0, 0.06))  # the light and the `side` camera
     scene.worldbody.add_camera(
         name=CAMERA,
         pos=list(cfg.camera_pos),
-        quat=look_at_quat(cfg.camera_pos, cfg.camera_lookat),
+        xyaxes=look_at(cfg.camera_pos, cfg.camera_lookat),
         fovy=cfg.camera_fovy,
     )
     if cfg.setting == "table":
@@ -174,17 +152,3 @@ def visual_scene(hand: HandSpec, cfg: VisualSceneConfig | None = None) -> mujoco
                          reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBJECT_BODY,
                          intprm=[found, 0, 1])  # fmt: skip
     return scene
-
-
-def fingertip_reach(hand: HandSpec, q, cfg: VisualSceneConfig | None = None) -> np.ndarray:
-    """Fingertip positions [F, 3] (world frame of this scene, m) of the mounted hand at joint
-    positions ``q`` (the hand's joints in order), by forward kinematics of the hand alone."""
-    cfg = cfg or VisualSceneConfig()
-    m = hand.mjspec().compile()
-    d = mujoco.MjData(m)
-    for j, v in zip(hand.joints, np.asarray(q, float), strict=True):
-        d.qpos[m.joint(j).qposadr[0]] = v
-    mujoco.mj_kinematics(m, d)
-    tips = np.stack([d.site(hand.fingertips[f]).xpos for f in hand.fingers])
-    # palm_quat (180 degrees about x), then up by hand_height
-    return tips * np.array([1.0, -1.0, -1.0]) + np.array([0.0, 0.0, cfg.hand_height])
