@@ -10,7 +10,6 @@ md,json}``. ``dexrl plot RUN...`` draws the training curves; ``dexrl play RUN`` 
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -22,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dexrl.eval import play
+from dexrl.eval import play, protocol
 from dexrl.pretrained import eval_task_config, open_target
 from dexrl.runtime import CheckpointError, atomic_write_text
 
-SEEDS = (42, 663, 9049)
+SEEDS = protocol.SEEDS
 EPISODES = 20
 COLUMNS = ("seed", "episodes", "rotation", "rotation_std", "angvel_z", "rate", "episode_steps",
            "drops", "drops_per_100", "time_limits")  # fmt: skip
@@ -47,8 +46,7 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
     rad/s), ``episode_steps``, ``duration`` (s) and ``end_reason``
     (:class:`dexrl.tasks.base.EndReason`)."""
     n = env.num_envs
-    quota = torch.full((n,), episodes // n, dtype=torch.long)
-    quota[: episodes % n] += 1
+    quota = protocol.episode_quota(n, episodes)
     count = torch.zeros(n, dtype=torch.long)
     wz_sum = torch.zeros(n, dtype=torch.float64)
     out: dict[str, list] = {k: [] for k in ("rotation", "angvel_z_sum", "episode_steps",
@@ -99,20 +97,12 @@ def evaluate(make_env: Callable[[int], object], make_actor: Callable[[object, in
              seeds=SEEDS, episodes: int = EPISODES, progress: bool = True) -> dict:  # fmt: skip
     """For each seed, ``episodes`` episodes in ``make_env(seed)`` with ``make_actor(env, seed)``
     → ``{"seeds": [row…], "all": row}`` (``all`` pools the episodes of every seed)."""
-    rows, pooled = [], []
-    for s in seeds:
-        torch.manual_seed(s)
-        env = make_env(int(s))
-        ep = run_episodes(env, make_actor(env, int(s)), episodes)
-        env.close()
-        row = {"seed": int(s), **summarise(ep)}
-        rows.append(row)
-        pooled.append(ep)
-        if progress:
-            print(f"  seed {s}: {row['episodes']} episodes, rotation {row['rotation']:.2f} rad, "
-                  f"ω_z {row['angvel_z']:.3f} rad/s, steps {row['episode_steps']:.1f}, "
-                  f"drops {row['drops']}", flush=True)  # fmt: skip
-    merged = {k: np.concatenate([e[k] for e in pooled]) for k in pooled[0]}
+    rows, merged = protocol.over_seeds(
+        make_env, make_actor, run_episodes, summarise, seeds=seeds, episodes=episodes,
+        describe=(lambda r: f"{r['episodes']} episodes, rotation {r['rotation']:.2f} rad, "
+                  f"ω_z {r['angvel_z']:.3f} rad/s, steps {r['episode_steps']:.1f}, "
+                  f"drops {r['drops']}") if progress else None,
+    )  # fmt: skip
     return {"seeds": rows, "all": {"seed": "all", **summarise(merged)}}
 
 
@@ -179,21 +169,9 @@ def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: in
 
 
 def eval_main(target: str, argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="dexrl eval RUN", description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=EPISODES, help="episodes per seed")
-    p.add_argument("--seeds", default="42,663,9049", help="comma-separated seeds")
-    p.add_argument("--num-envs", type=int, default=20, help="episodes run in parallel")
-    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: latest)")
-    p.add_argument("--threads", type=int, default=None)
-    args = p.parse_args(argv)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        print(f"dexrl eval: --seeds must be integers, got {args.seeds!r}", file=sys.stderr)
-        return 2
-    if not seeds or args.episodes < 1 or args.num_envs < 1:
-        print("dexrl eval: give seeds, and --episodes and --num-envs >= 1", file=sys.stderr)
+    args = protocol.eval_parser(__doc__.splitlines()[0], EPISODES).parse_args(argv)
+    seeds = protocol.checked_seeds(args)
+    if seeds is None:
         return 2
     try:
         evaluate_run(target, args.policy, seeds, args.episodes, args.num_envs, args.threads,
@@ -205,15 +183,7 @@ def eval_main(target: str, argv: list[str]) -> int:
 
 
 def plot_main(run_dirs: list[str], argv: list[str]) -> int:
-    from dexrl.eval import plots
-
-    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="training curves")
-    p.add_argument("--out", default=None, help="folder for PNGs (default: FIRST_RUN/plots)")
-    args = p.parse_args(argv)
-    out = Path(args.out) if args.out else Path(run_dirs[0]) / "plots"
-    written = plots.training_curves(run_dirs, out, curves=CURVES)
-    for w in written:
-        print(f"dexrl: wrote {w}")
+    protocol.plot_curves(run_dirs, argv, CURVES, "training curves")
     return 0
 
 

@@ -15,7 +15,6 @@ trained policy or (``--policy random|zero``) a baseline. Results go to
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -26,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dexrl.eval import play
+from dexrl.eval import play, protocol
 from dexrl.pretrained import eval_task_config, open_target
 from dexrl.runtime import CheckpointError, atomic_write_text
 
-SEEDS = (42, 663, 9049)
+SEEDS = protocol.SEEDS
 EPISODES = 20
 CURVES = (
     ("reward", "mean reward per step"),
@@ -49,8 +48,7 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
     ``final_angle`` (rad), ``end_reason``, ``episode_steps`` and ``object_id``."""
     n = env.num_envs
     task = env.task
-    quota = torch.full((n,), episodes // n, dtype=torch.long)
-    quota[: episodes % n] += 1
+    quota = protocol.episode_quota(n, episodes)
     count = torch.zeros(n, dtype=torch.long)
     first = torch.full((n,), -1, dtype=torch.long)
     keys = ("success", "time_to_success", "targets", "final_angle", "end_reason",
@@ -65,17 +63,16 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
         with torch.inference_mode():
             obs, _, done, ex = env.step(actor(obs))
         steps += 1
-        m = ex["final_metrics"] if "final_metrics" in ex else ex["metrics"]
+        m = ex["metrics"]  # this step's, before any reset (final_metrics copies them)
         hit = (m["targets_reached"] > 0) & (first < 0)
         first[hit] = steps[hit]
         ended = (done & active).nonzero().flatten()
         if ended.numel():
-            fm = ex["final_metrics"]
             t = first[ended].double()
             out["success"].append((t >= 0).double())
             out["time_to_success"].append(torch.where(t >= 0, t * env.control_dt, np.nan))
-            out["targets"].append(fm["consecutive_successes"][ended].double())
-            out["final_angle"].append(fm["angle_to_target"][ended].double())
+            out["targets"].append(m["consecutive_successes"][ended].double())
+            out["final_angle"].append(m["angle_to_target"][ended].double())
             out["end_reason"].append(ex["end_reason"][ended].long())
             out["episode_steps"].append(ex["final_episode_length"][ended].double())
             out["object_id"].append(obj[ended].long())
@@ -108,20 +105,11 @@ def evaluate(make_env: Callable[[int], object], make_actor: Callable[[object, in
              seeds=SEEDS, episodes: int = EPISODES, names=(), progress: bool = True) -> dict:  # fmt: skip
     """Per seed, ``episodes`` episodes → ``{"seeds": [row…], "all": row, "objects": {name:
     row}}`` (``all`` and ``objects`` pool every seed)."""
-    rows, pooled = [], []
-    for s in seeds:
-        torch.manual_seed(s)
-        env = make_env(int(s))
-        ep = run_episodes(env, make_actor(env, int(s)), episodes)
-        env.close()
-        row = {"seed": int(s), **summarise(ep)}
-        rows.append(row)
-        pooled.append(ep)
-        if progress:
-            print(f"  seed {s}: {row['episodes']} episodes, success {row['success']:.2f}, "
-                  f"targets {row['targets']:.2f}, drops/100 {row['drops_per_100']:.1f}",
-                  flush=True)  # fmt: skip
-    merged = {k: np.concatenate([e[k] for e in pooled]) for k in pooled[0]}
+    rows, merged = protocol.over_seeds(
+        make_env, make_actor, run_episodes, summarise, seeds=seeds, episodes=episodes,
+        describe=(lambda r: f"{r['episodes']} episodes, success {r['success']:.2f}, targets "
+                  f"{r['targets']:.2f}, drops/100 {r['drops_per_100']:.1f}") if progress else None,
+    )  # fmt: skip
     per_object = {}
     for oid in np.unique(merged["object_id"]):
         sel = merged["object_id"] == oid
@@ -193,26 +181,15 @@ def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: in
 
 
 def eval_main(target: str, argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="dexrl eval RUN", description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=EPISODES, help="episodes per seed")
-    p.add_argument("--seeds", default="42,663,9049", help="comma-separated seeds")
-    p.add_argument("--num-envs", type=int, default=20, help="episodes run in parallel")
-    p.add_argument("--policy", default="trained", choices=["trained", "random", "zero"])
+    p = protocol.eval_parser(__doc__.splitlines()[0], EPISODES)
     p.add_argument("--objects", default=None, choices=["train", "held-out", "symmetric", "all"],
                    help="object split (default: the run's)")  # fmt: skip
     p.add_argument("--max-angle", type=float, default=None,
                    help="targets at most this far (rad) from the object: a reduced task, not "
                    "the protocol (uniform SO(3) targets)")  # fmt: skip
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: latest)")
-    p.add_argument("--threads", type=int, default=None)
     args = p.parse_args(argv)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        print(f"dexrl eval: --seeds must be integers, got {args.seeds!r}", file=sys.stderr)
-        return 2
-    if not seeds or args.episodes < 1 or args.num_envs < 1:
-        print("dexrl eval: give seeds, and --episodes and --num-envs >= 1", file=sys.stderr)
+    seeds = protocol.checked_seeds(args)
+    if seeds is None:
         return 2
     if args.max_angle is not None and not 0.45 <= args.max_angle <= 3.1416:
         print(f"dexrl eval: --max-angle must be in [0.45, π] rad, got {args.max_angle}",
@@ -252,15 +229,8 @@ def violin(results: dict[str, dict], out: Path, title: str = "") -> Path:
 
 
 def plot_main(run_dirs: list[str], argv: list[str]) -> int:
-    from dexrl.eval import plots
-
-    p = argparse.ArgumentParser(prog="dexrl plot RUN...", description="training curves, and "
-                                "a violin plot of the evaluations in RUN/eval/")  # fmt: skip
-    p.add_argument("--out", default=None, help="folder for PNGs (default: FIRST_RUN/plots)")
-    args = p.parse_args(argv)
-    out = Path(args.out) if args.out else Path(run_dirs[0]) / "plots"
-    for w in plots.training_curves(run_dirs, out, curves=CURVES):
-        print(f"dexrl: wrote {w}")
+    out = protocol.plot_curves(run_dirs, argv, CURVES, "training curves, and a violin plot "
+                               "of the evaluations in RUN/eval/")  # fmt: skip
     results = {}
     for rd in run_dirs:
         for f in sorted((Path(rd) / "eval").glob("*.json")):
