@@ -25,20 +25,7 @@ def _short(ctrl: np.ndarray, steps: int = 20, **kw) -> sysid.Trajectory:
 
 
 def _save(path, traj: sysid.Trajectory, **override):
-    fields = dict(
-        hand=traj.hand,
-        joints=traj.joints,
-        q=traj.q,
-        ctrl=traj.ctrl,
-        dt=traj.dt,
-        q0=traj.q0,
-        qd0=traj.qd0,
-        substeps=traj.substeps,
-        actuators=traj.actuators,
-        truth=traj.truth,
-    )
-    fields.update(override)
-    return sysid.save_trajectory(path, **fields)
+    return traj.save(path, **override)
 
 
 # --------------------------------------------------------------------------------------------

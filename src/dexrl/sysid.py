@@ -29,7 +29,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +128,11 @@ class Trajectory:
     @property
     def steps(self) -> int:
         return int(self.q.shape[0])
+
+    def save(self, path: str | Path, **override: Any) -> Path:
+        """:func:`save_trajectory` of this trajectory, with fields replaced by ``override``."""
+        return save_trajectory(path, **{**{f.name: getattr(self, f.name) for f in fields(self)},
+                                        **override})  # fmt: skip
 
 
 def save_trajectory(
@@ -1163,19 +1168,7 @@ def _make_synthetic(ns: argparse.Namespace) -> int:
         seed=ns.seed,
     )
     truth = {p: perturb.get(p, 1.0) for p in PARAMETERS}
-    path = save_trajectory(
-        ns.make_synthetic,
-        hand=traj.hand,
-        joints=traj.joints,
-        q=traj.q,
-        ctrl=traj.ctrl,
-        dt=traj.dt,
-        q0=traj.q0,
-        qd0=traj.qd0,
-        substeps=traj.substeps,
-        actuators=traj.actuators,
-        truth=truth,
-    )
+    path = traj.save(ns.make_synthetic, truth=truth)
     print(
         f"wrote {path}: hand {traj.hand}, {traj.steps} commands x {traj.dt} s, "
         f"{len(traj.joints)} joints, true factors "
