@@ -39,6 +39,21 @@ def test_dclaw_hands_have_the_reference_gains():
         np.testing.assert_allclose(m.actuator_forcerange[:, 1], dclaw.EFFORT)
 
 
+def test_soft_fingertips_get_the_compliant_contact():
+    from dexrl.models.visual_scene import VisualSceneConfig, visual_scene
+
+    cfg = VisualSceneConfig(soft_tips=True)
+    h = hands.get("three-finger")
+    rigid = visual_scene(h, VisualSceneConfig()).compile()
+    soft = visual_scene(h, cfg).compile()
+    for f in h.fingers:
+        g = soft.geom(f"{f}_tip_geom")
+        np.testing.assert_allclose(g.solref, cfg.soft_solref)
+        np.testing.assert_allclose(g.solimp[:3], cfg.soft_solimp)
+        assert not np.allclose(rigid.geom(f"{f}_tip_geom").solref, cfg.soft_solref)
+    assert np.allclose(soft.geom("f0_link1_geom").solref, rigid.geom("f0_link1_geom").solref)
+
+
 def test_fingers_reach_the_object_on_the_table():
     """Curling the fingers from the reset posture brings fingertips onto the objects lying on
     the table, whatever their shape and pose (a reach test of the hand height)."""
@@ -344,6 +359,10 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path):
     assert main(stage2) == 0
     from dexrl.runs.lifecycle import Run
 
+    # a missing or foreign init_student is refused before any folder is made
+    bad = [x if x != f"init_student={run}" else f"init_student={tmp_path}/nope" for x in stage2]
+    bad[bad.index("--name") + 1] = "bad"
+    assert main(bad) == 2 and not (tmp_path / "visual-reorient" / "bad").exists()
     a = Run.open(run).load_checkpoint()["student_state_dict"]
     b = Run.open(tmp_path / "visual-reorient" / "stage2").load_checkpoint()["student_state_dict"]
     assert a.keys() == b.keys() and not all(torch.equal(a[k], b[k]) for k in a)

@@ -216,9 +216,7 @@ class BatchEnv:
         if getattr(self, "_renderer", None) is None:
             self._render_model = copy.copy(self.model)  # per-world model fields go in here
             self._renderer = mujoco.Renderer(self._render_model, height=height, width=width)
-        model = self.sim.get_model(world, out=self._render_model)
-        if model is not self._render_model and model is not self.model:
-            raise RuntimeError("the backend returned a model the renderer does not hold")
+        self.sim.get_model(world, out=self._render_model)  # a no-op with no per-world fields
         self._renderer.update_scene(data, camera=camera)
         return self._renderer.render()
 
@@ -227,3 +225,6 @@ class BatchEnv:
         if r is not None:
             r.close()
             self._renderer = None
+        task_close = getattr(self.task, "close", None)  # e.g. a task's own renderer
+        if task_close is not None:
+            task_close()

@@ -197,6 +197,11 @@ def check_config(cfg: Config, task: str, hand: str, env=None):
             raise CheckpointError(f"teacher '{path}' is a run of {what} '{got}', not '{want}'")
     if not teacher.checkpoint_path().is_file():
         raise CheckpointError(f"teacher '{path}' has no checkpoint ({teacher.checkpoint_path()})")
+    if cfg.init_student:
+        init = _student_run(cfg.init_student)
+        if init.task != task or init.hand != hand:
+            raise CheckpointError(f"init_student '{cfg.init_student}' is a run of "
+                                  f"{init.task}/'{init.hand}', not {task}/'{hand}'")  # fmt: skip
     if env is not None:
         from dataclasses import replace
 
@@ -217,8 +222,8 @@ def load_teacher(alg: Distillation, teacher) -> int:
     return int(ck["iteration"])
 
 
-def load_student(alg: Distillation, path: str) -> None:
-    """The student of the rsl-distill run at ``path`` (its ``latest.pt``) into ``alg``."""
+def _student_run(path: str):
+    """The rsl-distill run at ``path`` (``init_student``), checked."""
     from dexrl.runs.lifecycle import Run
 
     if not Path(path).is_dir():
@@ -226,7 +231,14 @@ def load_student(alg: Distillation, path: str) -> None:
     src = Run.open(path)
     if src.learner != "rsl-distill":
         raise CheckpointError(f"init_student '{path}' is a {src.learner} run, not rsl-distill")
-    ck = src.load_checkpoint()
+    if not src.checkpoint_path().is_file():
+        raise CheckpointError(f"init_student '{path}' has no checkpoint")
+    return src
+
+
+def load_student(alg: Distillation, path: str) -> None:
+    """The student of the rsl-distill run at ``path`` (its ``latest.pt``) into ``alg``."""
+    ck = _student_run(path).load_checkpoint()
     try:
         alg.student.load_state_dict(ck["student_state_dict"], strict=True)
     except (RuntimeError, KeyError) as e:

@@ -155,8 +155,9 @@ class DepthClouds:
         f = 0.5 * self.height / np.tan(0.5 * fovy)
         u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
         # a MuJoCo camera looks along its −z, x right, y up; image rows run downward
-        self.rays = np.stack(((u - 0.5 * self.width) / f, -(v - 0.5 * self.height) / f,
-                              -np.ones_like(u)), -1).reshape(-1, 3)  # fmt: skip
+        rays = np.stack(((u - 0.5 * self.width) / f, -(v - 0.5 * self.height) / f,
+                         -np.ones_like(u)), -1).reshape(-1, 3)  # fmt: skip
+        self.rays = torch.as_tensor(rays, dtype=torch.float32)
         self.n_camera, self.depth_noise = int(n_camera), float(depth_noise)
         self.dropout, self.max_depth = float(dropout), float(max_depth)
 
@@ -189,7 +190,7 @@ class DepthClouds:
             zz = z[pick]
             if self.depth_noise > 0:
                 zz = zz + self.depth_noise * torch.randn(zz.shape, generator=generator)
-            cam = torch.as_tensor(self.rays, dtype=torch.float32)[pick] * zz[:, None]
+            cam = self.rays[pick] * zz[:, None]
             out[w] = cam @ torch.as_tensor(rot, dtype=torch.float32).T + torch.as_tensor(
                 pos, dtype=torch.float32
             )

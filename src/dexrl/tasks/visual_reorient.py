@@ -380,6 +380,12 @@ class VisualReorientTask(TargetCurriculum):
             )  # fmt: skip
         self.randomized = cfg.randomization.enabled
 
+    def close(self) -> None:
+        """Release the depth camera's renderer (``BatchEnv.close`` calls it)."""
+        if self.depth is not None:
+            self.depth.close()
+            self.depth = None
+
     # ---------------------------------------------------------------------------- model fields
     def _write_world_fields(self, ids: torch.Tensor, generator: torch.Generator) -> None:
         """Shape and randomised parameters of rows ``ids`` → per-world model fields, then
