@@ -56,6 +56,17 @@ class StepResult:
     metrics: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
+def end_reasons(truncated: torch.Tensor, **ends: torch.Tensor) -> torch.Tensor:
+    """The int8 [N] ``EndReason`` of a step: TIME_LIMIT where ``truncated``, then each named
+    end (``drop=``, ``timeout=``, ``finished=``, ``success=``: bool [N]) over it, the later
+    keywords winning where several hold."""
+    reason = torch.zeros(truncated.shape, dtype=torch.int8, device=truncated.device)
+    reason[truncated] = EndReason.TIME_LIMIT
+    for name, rows in ends.items():
+        reason[rows] = EndReason[name.upper()]
+    return reason
+
+
 # ---------------------------------------------------------------------------- config checks
 def check_finite(cfg) -> None:
     """Refuse a task config with a non-finite float field, naming it."""

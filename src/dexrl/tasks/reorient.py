@@ -17,7 +17,7 @@ import torch
 
 from dexrl.models.hands import HandSpec
 from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, reorient_scene
-from dexrl.tasks.base import EndReason, Reset, StepResult
+from dexrl.tasks.base import Reset, StepResult, end_reasons
 from dexrl.tasks.curriculum import TargetCurriculum
 from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public names
     PRESETS,
@@ -245,11 +245,7 @@ class ReorientTask(TargetCurriculum):
         finished = self.consecutive_successes >= cfg.max_consecutive_successes
         terminated = dropped | timeout | finished
         truncated = (self.episode_steps >= cfg.max_episode_steps) & ~terminated
-        reason = torch.zeros(self.num_envs, dtype=torch.int8, device=self.device)
-        reason[truncated] = EndReason.TIME_LIMIT
-        reason[finished] = EndReason.FINISHED
-        reason[timeout] = EndReason.TIMEOUT
-        reason[dropped] = EndReason.DROP
+        reason = end_reasons(truncated, finished=finished, timeout=timeout, drop=dropped)
         metrics = {
             "angle_to_target": angle,
             "consecutive_successes": self.consecutive_successes.float(),

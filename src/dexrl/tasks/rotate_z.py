@@ -24,7 +24,7 @@ import torch
 
 from dexrl.models.hands import HandSpec
 from dexrl.models.scenes import TARGET_BODY, ReorientSceneConfig, reorient_scene
-from dexrl.tasks.base import EndReason, Reset, StepResult, check_finite, check_weights
+from dexrl.tasks.base import Reset, StepResult, check_finite, check_weights, end_reasons
 from dexrl.tasks.reorient import ReorientState, ReorientTask
 from dexrl.tasks.reorient_config import grasp_fraction, target_position  # noqa: F401 - shared
 from dexrl.tasks.rotations import quat_mul, quat_rotate
@@ -260,9 +260,7 @@ class RotateZTask(ReorientTask):
         self.prev_quat = st.obj_quat.clone()
         terminated = terms["drop"] < 0
         truncated = (self.episode_steps >= self.max_episode_steps) & ~terminated
-        reason = torch.zeros(self.num_envs, dtype=torch.int8, device=self.device)
-        reason[truncated] = EndReason.TIME_LIMIT
-        reason[terminated] = EndReason.DROP
+        reason = end_reasons(truncated, drop=terminated)
         metrics = {
             "angvel_z": self.world_angvel(st)[:, 2],
             "rotation": self.rotation.clone(),

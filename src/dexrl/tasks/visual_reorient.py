@@ -37,7 +37,7 @@ from dexrl.models.visual_scene import (
     VisualSceneConfig,
     visual_scene,
 )
-from dexrl.tasks.base import EndReason, Reset, StepResult, check_finite, check_weights
+from dexrl.tasks.base import Reset, StepResult, check_finite, check_weights, end_reasons
 from dexrl.tasks.curriculum import TargetCurriculum
 from dexrl.tasks.rotations import (
     quat_angle,
@@ -625,11 +625,7 @@ class VisualReorientTask(TargetCurriculum):
         timeout = (self.steps_on_target >= cfg.steps_per_target) & ~reached & ~dropped
         terminated = dropped | timeout | declared
         truncated = (self.episode_steps >= cfg.max_episode_steps) & ~terminated
-        reason = torch.zeros(self.num_envs, dtype=torch.int8, device=self.device)
-        reason[truncated] = EndReason.TIME_LIMIT
-        reason[declared] = EndReason.FINISHED
-        reason[timeout] = EndReason.TIMEOUT
-        reason[dropped] = EndReason.DROP
+        reason = end_reasons(truncated, finished=declared, timeout=timeout, drop=dropped)
         metrics = {
             "angle_to_target": angle,
             "targets_reached": reached.float(),
