@@ -104,6 +104,35 @@ def test_reward_terms_by_hand():
     assert not term.any()
 
 
+def test_progress_term_is_the_decrease_of_the_angle_and_ignores_new_targets():
+    env = _env(weights=dict(ReorientConfig().weights, progress=10.0))
+    t = env.task
+    t.target_quat[:] = torch.tensor([1.0, 0, 0, 0])
+    t.remember_angle(
+        _state(env, t.target_pos.tolist(), _axis_angle([1, 0, 0], 1.5).tolist()).obj_quat
+    )
+    res = t.evaluate(
+        _state(env, t.target_pos.tolist(), _axis_angle([1, 0, 0], 1.2).tolist()), env.generator
+    )
+    assert res.terms["progress"][0].item() == pytest.approx(0.3, abs=1e-5)
+    # turning away costs; reaching a target draws a new one, and the next step pays only the
+    # change measured against the new target (never the jump to it)
+    res = t.evaluate(
+        _state(env, t.target_pos.tolist(), _axis_angle([1, 0, 0], 0.3).tolist()), env.generator
+    )
+    assert res.terms["progress"][0].item() == pytest.approx(0.9, abs=1e-5)
+    assert (t.consecutive_successes == 1).all()
+    res = t.evaluate(
+        _state(env, t.target_pos.tolist(), _axis_angle([1, 0, 0], 0.3).tolist()), env.generator
+    )
+    assert res.terms["progress"].abs().max().item() < 1e-5
+    # a stored config from before the term loads with the term off
+    old = {k: v for k, v in ReorientConfig().weights.items() if k != "progress"}
+    assert _env(weights=old).task.weights["progress"] == 0.0
+    with pytest.raises(ValueError, match="exactly the terms"):
+        ReorientConfig(weights={**old, "spin": 1.0})
+
+
 def test_drop_and_timeout_terminate_with_penalties():
     env = _env()
     t = env.task

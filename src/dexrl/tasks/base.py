@@ -79,12 +79,15 @@ def check_finite(cfg) -> None:
             raise ValueError(f"{type(cfg).__name__}.{f.name} must be finite, got {v}")
 
 
-def check_weights(weights: dict[str, float], terms: tuple[str, ...]) -> None:
-    """Refuse reward weights that do not name exactly ``terms``, or that are not finite
-    magnitudes (terms carry their sign; 0 disables a term)."""
+def check_weights(
+    weights: dict[str, float], terms: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> None:
+    """Refuse reward weights that do not name exactly ``terms`` (those of ``optional`` may be
+    left out: they default to 0, so that configs stored before the term existed still load),
+    or that are not finite magnitudes (terms carry their sign; 0 disables a term)."""
     import math
 
-    if set(weights) != set(terms):
+    if not set(terms) - set(optional) <= set(weights) <= set(terms):
         raise ValueError(f"weights must name exactly the terms {list(terms)}, got {list(weights)}")
     bad = {k: v for k, v in weights.items() if not math.isfinite(v) or v < 0}
     if bad:

@@ -11,12 +11,13 @@ import math
 
 import torch
 
-from dexrl.tasks.rotations import random_quat, turned_quat
+from dexrl.tasks.rotations import quat_angle, random_quat, turned_quat
 
 
 class TargetCurriculum:
     """Mixin of a task with per-target clocks and SO(3) targets. The task sets
-    ``target_max_angle``, ``steps_on_target`` [N], ``num_envs`` and ``device``; its ``cfg``
+    ``target_max_angle``, ``steps_on_target`` [N], ``target_quat`` [N, 4], ``prev_angle`` [N],
+    ``num_envs`` and ``device``; its ``cfg``
     has ``success_tolerance``, ``steps_per_target``, ``curriculum_step``,
     ``curriculum_threshold`` and optionally ``target_sampling`` ("upper-half" or
     "keep-easy"); its metrics have ``targets_reached`` and ``targets_failed``."""
@@ -34,6 +35,20 @@ class TargetCurriculum:
         keep_easy = getattr(self.cfg, "target_sampling", "upper-half") == "keep-easy"
         lo = min(hi, easiest if keep_easy else max(easiest, hi / 2))
         return turned_quat(current, lo, hi, generator)
+
+    def remember_angle(self, obj_quat: torch.Tensor, ids: torch.Tensor | None = None) -> None:
+        """Store the angle to target of rows ``ids`` (all when None) as the reference of the
+        next step's ``progress`` term: at a reset and when a new target is drawn, so that a
+        new target never pays (or costs) the jump of the angle."""
+        rows = slice(None) if ids is None else ids
+        self.prev_angle[rows] = quat_angle(obj_quat, self.target_quat[rows])
+
+    def angle_progress(self, angle: torch.Tensor) -> torch.Tensor:
+        """The decrease of the angle to target since the previous step (rad, [N]): the
+        ``progress`` reward term, potential-based shaping (Ng et al. 1999, with γ = 1) whose signal is the
+        same at every distance from the target, where 1/(|Δθ| + ε) is nearly flat beyond 1 rad.
+        Call :meth:`remember_angle` after it, once the step's new targets are drawn."""
+        return self.prev_angle - angle
 
     def desynchronise(self, generator: torch.Generator) -> None:
         """Spread the worlds over the per-target clock (training), so that they do not all

@@ -104,10 +104,11 @@ class ReorientTask(TargetCurriculum):
         self.num_fingers = len(hand.fingertips)
         self.substeps = self.cfg.scene.substeps
         self.max_episode_steps = self.cfg.max_episode_steps
-        self.weights = dict(self.cfg.weights)
+        self.weights = {"progress": 0.0, **self.cfg.weights}
         n = num_envs
         self.target_quat = torch.zeros((n, 4), device=dev)
         self.target_quat[:, 0] = 1
+        self.prev_angle = torch.zeros(n, device=dev)
         self.start_z = torch.zeros(n, device=dev)
         self.steps_on_target = torch.zeros(n, dtype=torch.long, device=dev)
         self.consecutive_successes = torch.zeros(n, dtype=torch.long, device=dev)
@@ -182,6 +183,7 @@ class ReorientTask(TargetCurriculum):
         pos = self.start_pos + (rand(n, 3) * 2 - 1) * cfg.start_pos_noise
         quat = random_quat(n, generator, dtype=torch.float32, device=dev)
         self.target_quat[ids] = self.sample_targets(quat, generator)
+        self.remember_angle(quat, ids)
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
         self.consecutive_successes[ids] = 0
@@ -219,6 +221,7 @@ class ReorientTask(TargetCurriculum):
         terms = {
             "dist": -dist,
             "rot": 1.0 / (angle.abs() + cfg.rot_eps),
+            "progress": self.angle_progress(angle),
             "success": success.float(),
             "drop": -dropped.float(),
             "timeout": -(timeout & ~dropped).float(),
@@ -240,6 +243,7 @@ class ReorientTask(TargetCurriculum):
         if hit.numel():
             self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
             self.steps_on_target[hit] = 0
+        self.remember_angle(st.obj_quat)
         dropped = terms["drop"] < 0
         timeout = terms["timeout"] < 0
         finished = self.consecutive_successes >= cfg.max_consecutive_successes

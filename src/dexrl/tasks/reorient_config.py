@@ -12,12 +12,19 @@ from dexrl.models.hands import PALM, HandSpec
 from dexrl.models.scenes import ReorientSceneConfig
 from dexrl.tasks.base import check_finite, check_weights
 
-REWARD_TERMS = ("dist", "rot", "success", "drop", "timeout")
+REWARD_TERMS = ("dist", "rot", "progress", "success", "drop", "timeout")
 TARGET_SAMPLING = ("upper-half", "keep-easy")
 
 
 def _default_weights() -> dict[str, float]:
-    return {"dist": 10.0, "rot": 1.0, "success": 250.0, "drop": 50.0, "timeout": 25.0}
+    return {
+        "dist": 10.0,
+        "rot": 1.0,
+        "progress": 0.0,
+        "success": 250.0,
+        "drop": 50.0,
+        "timeout": 25.0,
+    }
 
 
 @dataclass(frozen=True)
@@ -27,7 +34,8 @@ class ReorientConfig:
     weights: dict[str, float] = field(default_factory=_default_weights)
     """Reward term → weight; r = Σ weight·term. ``dist`` (−‖p_obj − p_target‖, m: 10 per metre,
     the seed's erratum fixed; 0 is the no-target-position ablation), ``rot`` (1/(|Δθ| +
-    rot_eps)), ``success`` (+250), ``drop`` (−50), ``timeout`` (−25)."""
+    rot_eps)), ``progress`` (the decrease of |Δθ| since the previous step, rad; 0 in the paper,
+    a labelled departure: trial R8), ``success`` (+250), ``drop`` (−50), ``timeout`` (−25)."""
     rot_eps: float = 0.1
     success_tolerance: float = 0.4
     """rad; below it the target counts as reached."""
@@ -99,7 +107,7 @@ class ReorientConfig:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         if self.relative_step <= 0:
             raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
-        check_weights(self.weights, REWARD_TERMS)
+        check_weights(self.weights, REWARD_TERMS, optional=("progress",))
 
 
 def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, float, float]:

@@ -47,13 +47,15 @@ from dexrl.tasks.rotations import (
     random_quat,
 )
 
-REWARD_TERMS = ("success", "rot", "fingertip", "energy", "pushed", "table", "tip_height", "drop")
+REWARD_TERMS = (
+    "success", "rot", "progress", "fingertip", "energy", "pushed", "table", "tip_height", "drop"
+)  # fmt: skip
 OBJECT_SPLITS = ("train", "held-out", "symmetric", "all")
 OBS_MODES = ("state", "synthetic-points", "depth-points")
 
 
 def _default_weights() -> dict[str, float]:
-    return {"success": 250.0, "rot": 1.0, "fingertip": 20.0, "energy": 0.003, "pushed": 2.0,
+    return {"success": 250.0, "rot": 1.0, "progress": 0.0, "fingertip": 20.0, "energy": 0.003, "pushed": 2.0,
             "table": 0.0, "tip_height": 0.5, "drop": 50.0}  # fmt: skip
 
 
@@ -123,7 +125,8 @@ class VisualReorientConfig:
     """synthetic-points: std (m) of Gaussian noise on every point."""
     weights: dict[str, float] = field(default_factory=_default_weights)
     """Reward term → weight (magnitudes; terms carry their sign), the paper's c1…c7:
-    ``success`` c1 (+1 on reaching a target), ``rot`` c2 (1/(|Δθ| + rot_eps)), ``fingertip``
+    ``success`` c1 (+1 on reaching a target), ``rot`` c2 (1/(|Δθ| + rot_eps)), ``progress`` (not
+    the paper's, 0 by default: the decrease of |Δθ| since the previous step, rad), ``fingertip``
     c3 (−Σ‖p_tip − p_obj‖², m²), ``energy`` c4 (−|q̇|ᵀ|τ|, W), ``pushed`` c5 (−1 while the
     object is beyond ``push_radius`` of the centre), ``table`` c6 (−1 while the object touches
     the table; the seed gives no sign, 0 by default), ``tip_height`` c7 (−Σ_i 1(tip_i above
@@ -195,7 +198,7 @@ class VisualReorientConfig:
             raise ValueError(f"objects must be one of {OBJECT_SPLITS}, got {self.objects!r}")
         if self.obs not in OBS_MODES:
             raise ValueError(f"obs must be one of {OBS_MODES}, got {self.obs!r}")
-        check_weights(self.weights, REWARD_TERMS)
+        check_weights(self.weights, REWARD_TERMS, optional=("progress",))
         if self.steps_per_target < 1 or self.max_episode_steps < 1 or self.support_steps < 0:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
@@ -333,7 +336,7 @@ class VisualReorientTask(TargetCurriculum):
         self.substeps = cfg.scene.substeps
         self.control_dt = model.opt.timestep * cfg.scene.substeps
         self.max_episode_steps = cfg.max_episode_steps
-        self.weights = dict(cfg.weights)
+        self.weights = {"progress": 0.0, **cfg.weights}
         self.target_max_angle = float(cfg.target_max_angle)
         self.gravity0 = torch.as_tensor(model.opt.gravity, dtype=torch.float32, device=dev)
         n = num_envs
@@ -344,6 +347,7 @@ class VisualReorientTask(TargetCurriculum):
         self.kp = self.kp0.expand(n, -1).clone()
         self.target_quat = z((n, 4), device=dev)
         self.target_quat[:, 0] = 1
+        self.prev_angle = z(n, device=dev)
         self.start_z = z(n, device=dev)
         self.lowest = z(n, device=dev)
         self.steps_on_target = z(n, dtype=torch.long, device=dev)
@@ -541,6 +545,7 @@ class VisualReorientTask(TargetCurriculum):
         else:  # on the table, its lowest point 1 mm above it
             pos[:, 2] = 0.001 - lowest
         self.target_quat[ids] = self.sample_targets(quat, generator)
+        self.remember_angle(quat, ids)
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
         self.episode_steps[ids] = 0
@@ -591,6 +596,7 @@ class VisualReorientTask(TargetCurriculum):
         terms = {
             "success": (angle < cfg.success_tolerance).float(),
             "rot": 1.0 / (angle + cfg.rot_eps),
+            "progress": self.angle_progress(angle),
             "fingertip": -tip_d2.sum(-1),
             "energy": -(st.joint_vel.abs() * tau.abs()).sum(-1),
             "pushed": -(radial > cfg.push_radius).float(),
@@ -620,6 +626,7 @@ class VisualReorientTask(TargetCurriculum):
             if hit.numel():
                 self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
                 self.steps_on_target[hit] = 0
+        self.remember_angle(st.obj_quat)
         self.consecutive_successes += reached.long()
         dropped = terms["drop"] < 0
         timeout = (self.steps_on_target >= cfg.steps_per_target) & ~reached & ~dropped
