@@ -154,6 +154,12 @@ def test_dmp_rollouts_reproduce_the_demonstration_from_new_starts():
     assert out["dmp_success"] >= 2 / 3
     batch = buf.sample(16, np.random.default_rng(0))
     assert batch["action"].abs().max() <= 1.0 and batch["rewards"].shape == (16, 2)
+    # the "w/ Human" warm start: whole demonstrator episodes from the same starts
+    buf = ReplayBuffer(env.observation_space.shape[0], 7, 2, 2000)
+    out = rlpd.demonstration_rollouts(env, 2, 500, buf, multi_head=True)
+    assert out["demo_success"] == 1.0 and len(buf) > 20
+    alpha = buf.sample(len(buf), np.random.default_rng(0))["action"][:, 6]
+    assert set(np.unique(alpha.numpy()).round(3)) <= {-1.0, 1.0}  # the demonstrator's α ∈ {0, 1}
     env.close()
 
 
@@ -164,6 +170,8 @@ def test_learner_config_is_checked():
         rlpd.Config(task="juggle")
     with pytest.raises(ValueError, match="total_steps"):
         rlpd.Config(total_steps=0)
+    with pytest.raises(ValueError, match="warm_start must be one of"):
+        rlpd.Config(warm_start="human")
     cfg = rlpd.Config(multi_head=False)
     assert cfg.agent_config().heads == ("task",)
     assert rlpd.rewards_of({"reward_task": 1.0, "reward_mod": -0.02}, False).tolist() == [

@@ -9,6 +9,8 @@ then RLPD online with a multi-head critic and intervention-weighted BC (the ``rl
    env: Δx labels are the clipped differences to the next DMP waypoint, α is the
    demonstration's at the same task progress (fraction of the DMP's duration). Their
    transitions, with both reward streams, are the offline buffer D_dmp.
+   ``warm_start=demonstrations`` fills it with as many episodes of the scripted demonstrator
+   instead (:func:`demonstration_rollouts`: the seed's "w/ Human" warm start).
 3. **Pre-training** on D_dmp alone: SAC + a behaviour-cloning term (``pretrain_bc``).
 4. **Online RLPD**: every env step is followed by ``utd_ratio`` critic updates on batches drawn
    50/50 from D_dmp and the online buffer (:mod:`dexrl.learners.rlpd_core`). Heads: ``nav``
@@ -41,6 +43,7 @@ from dexrl.tasks import hifun as hf
 
 HIFUN_HEAD_DIMS = {"nav": (0, 1, 2, 3, 4, 5), "mod": (6,)}
 STAGES = ("coordination", "skill")
+WARM_STARTS = ("dmp", "demonstrations")
 
 
 def _skill_agent() -> RLPDConfig:
@@ -81,7 +84,14 @@ class Config:
     the flat action space with ``flat=true`` (the seed's BC) or in [Δx, α]; ``bc_steps``
     updates of the actor's MSE on the sampled action."""
     bc_steps: int = 3000
+    warm_start: str = "dmp"
+    """Where the offline buffer comes from: ``dmp`` (the seed's: ``dmp_rollouts`` DMP rollouts
+    fitted to one demonstration) or ``demonstrations`` (the seed's "w/ Human" row of Table 2:
+    as many whole episodes of the scripted demonstrator, the stand-in for the human, from the
+    same randomised starts; successful or not, as they were recorded)."""
     dmp_rollouts: int = 100
+    """Episodes of the warm start (DMP rollouts, or demonstrations with
+    ``warm_start=demonstrations``)."""
     dmp_weights: int = 10
     """DMP basis functions per dimension."""
     pretrain_steps: int = 1000
@@ -119,6 +129,8 @@ class Config:
 
         if self.stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {self.stage!r}")
+        if self.warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {self.warm_start!r}")
         if self.task not in TASKS:
             raise ValueError(f"unknown HiFun task '{self.task}'; valid: {', '.join(TASKS)}")
         for name in ("dmp_weights", "total_steps", "buffer_size", "intervene_patience",
@@ -309,6 +321,36 @@ def dmp_rollouts(env, demo, n: int, seed: int, buffer: ReplayBuffer, multi_head:
     return {"dmp_success": wins / max(n, 1)}
 
 
+def demonstrator_episode(env, seed: int, flat: bool = False) -> tuple[list[tuple], bool]:
+    """One episode of the scripted demonstrator from the env's randomised start ``seed``: its
+    transitions (obs, env action, info, next obs, terminated) and whether it succeeded."""
+    demo = hf.FlatDemonstrator() if flat else None
+    obs, _ = env.reset(seed=seed)
+    rows, info = [], {}
+    for _ in range(env.unwrapped.cfg.max_steps):
+        a = demo(env) if demo is not None else hf.demonstrator(env)
+        nobs, _, term, trunc, info = env.step(a)
+        rows.append((obs, a, info, nobs, term))
+        obs = nobs
+        if term or trunc:
+            break
+    return rows, bool(info.get("success"))
+
+
+def demonstration_rollouts(env, n: int, seed: int, buffer: ReplayBuffer, multi_head: bool,
+                           flat: bool = False) -> dict[str, float]:  # fmt: skip
+    """The "w/ Human" warm start: ``n`` whole episodes of the scripted demonstrator from the
+    env's randomised starts (the same seeds as :func:`dmp_rollouts`) into ``buffer``. Returns
+    their success rate."""
+    wins = 0
+    for i in range(n):
+        rows, ok = demonstrator_episode(env, seed + i, flat)
+        for obs, a, info, nobs, term in rows:
+            buffer.add(obs, to_agent(a, flat), rewards_of(info, multi_head), nobs, term)
+        wins += ok
+    return {"demo_success": wins / max(n, 1)}
+
+
 # ---------------------------------------------------------------------------- corrector
 class Corrector:
     """The scripted human of the interventions (see the module doc)."""
@@ -485,9 +527,14 @@ def train(run, args) -> int:
     with sigterm_as_interrupt():
         try:
             if not state["warm"]:
-                demo = record_demo(env, seed=run.seed, flat=flat)
-                warm = dmp_rollouts(env, demo, cfg.dmp_rollouts, 1_000_000 + run.seed, offline,
-                                    cfg.streams, cfg.dmp_weights, flat)  # fmt: skip
+                if cfg.warm_start == "dmp":
+                    demo = record_demo(env, seed=run.seed, flat=flat)
+                    warm = dmp_rollouts(env, demo, cfg.dmp_rollouts, 1_000_000 + run.seed,
+                                        offline, cfg.streams, cfg.dmp_weights, flat)  # fmt: skip
+                else:
+                    warm = demonstration_rollouts(env, cfg.dmp_rollouts, 1_000_000 + run.seed,
+                                                  offline, cfg.streams, flat)  # fmt: skip
+                warm["warm_time_s"] = time.time() - t0
                 pre_agent = replace(acfg, bc_weight=cfg.pretrain_bc)
                 agent.cfg = pre_agent
                 pre = agent.pretrain(offline, cfg.pretrain_steps, rng) if cfg.pretrain_steps else {}
@@ -501,9 +548,11 @@ def train(run, args) -> int:
                 state["warm"] = True
                 save(run, agent, state, online, offline, periodic=False, skill=skill)
                 if not args.quiet:
-                    print(f"dexrl: warm start: {len(offline)} DMP transitions, DMP success "
-                          f"{warm['dmp_success']:.2f}; after pre-training the policy succeeds "
-                          f"{ev['success_rate']:.2f}", flush=True)  # fmt: skip
+                    kind, ok = ("DMP", warm.get("dmp_success")) if cfg.warm_start == "dmp" else (
+                        "demonstration", warm.get("demo_success"))  # fmt: skip
+                    print(f"dexrl: warm start: {len(offline)} {kind} transitions, {kind} success "
+                          f"{ok:.2f} ({warm['warm_time_s']:.0f} s); after pre-training the "
+                          f"policy succeeds {ev['success_rate']:.2f}", flush=True)  # fmt: skip
             agent.cfg = replace(acfg, bc_weight=cfg.online_bc)
             obs, _ = env.reset(seed=run.seed * 7919 + state["episodes"])
             corrector.reset()
@@ -581,25 +630,14 @@ def train_bc(run, args, env) -> int:
         return 0
     t0 = time.time()
     demos = ReplayBuffer(obs_dim, ad, 1, cfg.bc_demos * env.unwrapped.cfg.max_steps)
-    demo = hf.FlatDemonstrator() if flat else None
     kept = tried = 0
     while kept < cfg.bc_demos and tried < 3 * cfg.bc_demos:
-        obs, _ = env.reset(seed=6_000_000 + run.seed * 10_000 + tried)
+        rows, ok = demonstrator_episode(env, 6_000_000 + run.seed * 10_000 + tried, flat)
         tried += 1
-        if demo is not None:
-            demo.reset()
-        rows, info = [], {}
-        for _ in range(env.unwrapped.cfg.max_steps):
-            a = demo(env) if demo is not None else hf.demonstrator(env)
-            nobs, _, term, trunc, info = env.step(a)
-            rows.append((obs, to_agent(a, flat), nobs, term))
-            obs = nobs
-            if term or trunc:
-                break
-        if info.get("success"):
+        if ok:
             kept += 1
-            for o, a, n, t in rows:
-                demos.add(o, a, [0.0], n, t)
+            for o, a, _, n, t in rows:
+                demos.add(o, to_agent(a, flat), [0.0], n, t)
     rng = np.random.default_rng(run.seed)
     opt = agent.actor_opt
     loss = math.nan
