@@ -137,6 +137,18 @@ def test_surface_points_on_the_union_surface(shapes):
     assert np.allclose(np.bincount(face, minlength=6) / len(pts), 1 / 6, atol=0.02)
 
 
+def test_scaled_shape_keeps_density_and_shape(shapes):
+    s = shapes[1]
+    big = obj.scaled(s, 1.05)
+    assert big.name == f"{s.name}@1.05" and obj.scaled(s, 1.0) is s
+    np.testing.assert_allclose(big.vertices, 1.05 * s.vertices)
+    assert big.mass == pytest.approx(s.mass * 1.05**3)
+    assert big.volume == pytest.approx(s.volume * 1.05**3, rel=1e-9)
+    np.testing.assert_allclose(big.part_masses, s.part_masses * 1.05**3)
+    with pytest.raises(ValueError, match="scale factor"):
+        obj.scaled(s, 0.0)
+
+
 def test_bad_split_and_name_refused():
     with pytest.raises(ValueError, match="'bogus'.*train, held-out, symmetric, all"):
         obj.objects("bogus")

@@ -99,15 +99,27 @@ def test_each_world_holds_its_own_shape_and_parameters(env):
     train = {i for i, s in enumerate(shapes) if s.split == "train"}
     assert set(task.shape.tolist()) <= train and len(set(task.shape.tolist())) > 1
     did = sim.model_field("geom_dataid")
+    rbound = sim.model_field("geom_rbound")
     table = task.table_np
+    scales = list(task.cfg.scene.object_scales)
+    assert scales == [0.95, 1.0, 1.05]  # the paper preset's scale randomisation
+    which = (task.scale[:, None] - torch.tensor(scales)).abs().argmin(-1)
+    torch.testing.assert_close(task.scale, torch.tensor(scales)[which])
+    assert len(set(which.tolist())) > 1
     for w in range(env.num_envs):
-        s = int(task.shape[w])
+        k = int(which[w])
+        s = int(task.shape[w]) * len(scales) + k  # the variant: this shape at this scale
+        assert int(task.variant[w]) == s
         np.testing.assert_array_equal(did[w, task.obj_geoms_np].numpy(), table["geom_dataid"][s])
+        nominal_rb = table["geom_rbound"][s - k + 1]
+        np.testing.assert_allclose(rbound[w, task.obj_geoms_np].numpy(), nominal_rb * scales[k],
+                                   rtol=1e-6)  # fmt: skip
         used = table["geom_used"][s]
         assert (sim.model_field("geom_contype")[w, task.obj_geoms_np].numpy() > 0).tolist() == (
             used.tolist()
         )
         nominal = table["body_mass"][s]
+        assert nominal == pytest.approx(table["body_mass"][s - k + 1] * scales[k] ** 3)
         m = float(sim.model_field("body_mass")[w, task.obj_body])
         assert 0.3 * nominal - 1e-9 <= m <= 1.8 * nominal + 1e-9
         assert m == pytest.approx(float(task.mass[w]), rel=1e-6)
@@ -256,7 +268,7 @@ def test_render_shows_the_world_shape(env):
     m = env.sim.get_model(1)
     assert (
         m.geom_dataid[env.task.obj_geoms_np[0]]
-        == env.task.table_np["geom_dataid"][int(env.task.shape[1]), 0]
+        == env.task.table_np["geom_dataid"][int(env.task.variant[1]), 0]
     )
     assert isinstance(m, mujoco.MjModel)
 
@@ -319,6 +331,25 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     torch.testing.assert_close(goal - goal.mean(1, keepdim=True), obj - obj.mean(1, keepdim=True),
                                atol=1e-5, rtol=0)  # fmt: skip
     assert obs["student"].shape == (3, 27)
+    e.close()
+
+
+def test_synthetic_object_points_follow_the_world_scale():
+    from dexrl.tasks.rotations import quat_conj, quat_rotate
+
+    e = registry.make_env("visual-reorient", 4, "three-finger", seed=1, nthread=1,
+                          obs="synthetic-points", points_noise=0.0, preset_name="paper")  # fmt: skip
+    task = e.task
+    assert len(set(task.scale.tolist())) > 1
+    st = e.state()
+    k, h = task.cfg.points_object, task.cfg.points_hand
+    pts = task.observe(st)["points"].view(4, h + 2 * k, 4)[:, h : h + k, :3]
+    H = task.cfg.scene.hand_height
+    world = torch.stack((pts[..., 0], -pts[..., 1], H - pts[..., 2]), -1)
+    q = quat_conj(st.obj_quat)[:, None].expand(-1, k, -1)
+    local = quat_rotate(q, world - st.obj_pos[:, None])
+    expect = task.clouds.object_local[task.shape] * task.scale[:, None, None]
+    torch.testing.assert_close(local, expect, atol=2e-5, rtol=0)
     e.close()
 
 

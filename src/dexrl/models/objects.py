@@ -41,7 +41,7 @@ import functools
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
@@ -670,6 +670,21 @@ def get(name: str, seed: int = 0, n_train: int = 60, n_held_out: int = 20) -> Ob
         f"unknown object {name!r} (seed {seed}); valid names are e.g. {', '.join(shown)} "
         f"({len(names)} in all: 'dexrl objects list')"
     )
+
+
+def scaled(shape: ObjectShape, factor: float) -> ObjectShape:
+    """The shape scaled by ``factor`` about its centre of mass, at the same density (mass ×
+    factor³), named ``f"{name}@{factor:g}"``; factor 1 returns the shape itself. The scale
+    randomisation's variants (``VisualSceneConfig.object_scales``): a world shows one of them,
+    because a mesh's vertices are shared by all worlds of a batch and cannot be scaled per
+    world. Its stable orientations are the shape's (uniform scaling keeps them)."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise ValueError(f"scale factor must be finite and > 0, got {factor}")
+    if factor == 1.0:
+        return shape
+    parts = tuple(ObjectPart(p.vertices * factor, p.faces) for p in shape.parts)
+    return replace(shape, name=f"{shape.name}@{factor:g}", parts=parts,
+                   mass=shape.mass * factor**3)  # fmt: skip
 
 
 def stable_orientations(

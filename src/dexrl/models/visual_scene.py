@@ -57,6 +57,11 @@ class VisualSceneConfig:
     soft_solimp: tuple[float, float, float] = (0.5, 0.95, 0.008)
     object_seed: int = 0
     """Seed of the generated object set (:func:`dexrl.models.objects.object_set`)."""
+    object_scales: tuple[float, ...] = (1.0,)
+    """Scales each shape is compiled at (:func:`dexrl.models.objects.scaled`, mass × scale³).
+    With randomisation on, a world draws one of them uniformly at each reset (the reference
+    code's scale ×[0.95, 1.05], discretised: a mesh cannot be scaled per world); off, it shows
+    the one closest to 1. Each scale adds the whole set's meshes to the model."""
     camera_pos: tuple[float, float, float] = (0.30, -0.24, 0.30)
     """Depth camera position (m, world); it looks at ``camera_lookat``."""
     camera_lookat: tuple[float, float, float] = (0.0, 0.0, 0.04)
@@ -70,8 +75,21 @@ class VisualSceneConfig:
             raise ValueError("control_hz must be > 0 and substeps >= 1")
         if not 0.1 <= self.hand_height <= 0.4:
             raise ValueError(f"hand_height must be in [0.1, 0.4] m, got {self.hand_height}")
+        if not self.object_scales or not all(0.5 <= f <= 2.0 for f in self.object_scales):
+            raise ValueError(
+                f"object_scales must be one or more factors in [0.5, 2], got {self.object_scales}"
+            )
+        if len(set(self.object_scales)) != len(self.object_scales):
+            raise ValueError(f"object_scales must be distinct, got {self.object_scales}")
         if not 5 <= self.camera_fovy <= 120:
             raise ValueError(f"camera_fovy must be in [5, 120] degrees, got {self.camera_fovy}")
+
+
+def object_variants(cfg: VisualSceneConfig) -> list[objects_mod.ObjectShape]:
+    """Every shape of the set at every scale of ``cfg.object_scales``, shape-major: variant
+    ``v`` is shape ``v // len(scales)`` (``objects("all")`` order) at scale ``v % len(scales)``."""
+    shapes = objects_mod.objects("all", seed=cfg.object_seed)
+    return [objects_mod.scaled(s, f) for s in shapes for f in cfg.object_scales]
 
 
 def palm_quat() -> list[float]:
@@ -81,7 +99,7 @@ def palm_quat() -> list[float]:
 
 def visual_scene(hand: HandSpec, cfg: VisualSceneConfig | None = None) -> mujoco.MjSpec:
     cfg = cfg or VisualSceneConfig()
-    shapes = objects_mod.objects("all", seed=cfg.object_seed)
+    shapes = object_variants(cfg)
     scene = mujoco.MjSpec()
     scene.modelname = f"visual_reorient_{hand.name}_{cfg.setting}"
     scene.compiler.degree = False

@@ -69,7 +69,8 @@ class SyntheticClouds:
     """The hand's, the object's and the goal's points of N worlds, in the base frame.
 
     ``__call__(xpos [N, nbody, 3], xquat [N, nbody, 4], obj_pos [N, 3], obj_quat [N, 4],
-    target_quat [N, 4], shape [N])`` → [N, P, 4] (x, y, z, source), P = n_hand + 2·n_object.
+    target_quat [N, 4], shape [N], generator, scale [N] | None)`` → [N, P, 4] (x, y, z, source),
+    P = n_hand + 2·n_object.
     """
 
     def __init__(self, model: mujoco.MjModel, root_body: int, shapes, base_pos, base_quat, *,
@@ -96,9 +97,15 @@ class SyntheticClouds:
         n = xpos.shape[0]
         return quat_rotate(xquat[:, b].float(), self.hand_local.expand(n, -1, -1)) + xpos[:, b]
 
-    def goal(self, target_quat, shape) -> torch.Tensor:
-        """The goal's points [N, n_object, 3] (world): the object in the target orientation."""
+    def local(self, shape, scale=None) -> torch.Tensor:
+        """The object's points [N, n_object, 3] in its own frame, for shape ids [N] at scales
+        [N] (None: 1)."""
         local = self.object_local[shape]
+        return local if scale is None else local * scale[:, None, None]
+
+    def goal(self, target_quat, shape, scale=None) -> torch.Tensor:
+        """The goal's points [N, n_object, 3] (world): the object in the target orientation."""
+        local = self.local(shape, scale)
         k = local.shape[1]
         return quat_rotate(target_quat[:, None].expand(-1, k, -1), local) + self.goal_pos
 
@@ -106,9 +113,10 @@ class SyntheticClouds:
         """World points [..., 3] → the hand's base frame."""
         return (pts - self.base_pos) @ self.base_rot_t.T
 
-    def __call__(self, xpos, xquat, obj_pos, obj_quat, target_quat, shape, generator=None):
+    def __call__(self, xpos, xquat, obj_pos, obj_quat, target_quat, shape, generator=None,
+                 scale=None):  # fmt: skip
         n = obj_pos.shape[0]
-        local = self.object_local[shape]  # [N, K, 3]
+        local = self.local(shape, scale)  # [N, K, 3]
         k = local.shape[1]
         obj = quat_rotate(obj_quat[:, None].expand(-1, k, -1), local) + obj_pos[:, None]
         hand = self.hand(xpos, xquat)
@@ -116,7 +124,7 @@ class SyntheticClouds:
         if self.noise > 0:
             pts = pts + self.noise * torch.randn(pts.shape, generator=generator,
                                                  device=pts.device)  # fmt: skip
-        pts = self.to_base(torch.cat((pts, self.goal(target_quat, shape)), 1))
+        pts = self.to_base(torch.cat((pts, self.goal(target_quat, shape, scale)), 1))
         src = torch.cat((torch.full((hand.shape[1],), SOURCE_HAND),
                          torch.full((k,), SOURCE_OBJECT),
                          torch.full((k,), SOURCE_GOAL))).to(pts.device)  # fmt: skip
@@ -196,11 +204,12 @@ class DepthClouds:
             )
         return out
 
-    def __call__(self, sim, clouds: SyntheticClouds, target_quat, shape, generator=None):
+    def __call__(self, sim, clouds: SyntheticClouds, target_quat, shape, generator=None,
+                 scale=None):  # fmt: skip
         n = sim.num_worlds
         cam = self.camera_points(sim, generator).to(clouds.device)
         hand = clouds.hand(sim.xpos.float(), sim.xquat.float())
-        goal = clouds.goal(target_quat, shape)
+        goal = clouds.goal(target_quat, shape, scale)
         pts = clouds.to_base(torch.cat((cam, hand, goal), 1))
         src = torch.cat((torch.full((cam.shape[1],), SOURCE_OBJECT),
                          torch.full((hand.shape[1],), SOURCE_HAND),

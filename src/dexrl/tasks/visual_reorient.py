@@ -35,6 +35,7 @@ from dexrl.models.visual_scene import (
     SUPPORT_BODY,
     TARGET_BODY,
     VisualSceneConfig,
+    object_variants,
     visual_scene,
 )
 from dexrl.tasks.base import Reset, StepResult, check_finite, check_weights, end_reasons
@@ -214,7 +215,7 @@ class VisualReorientConfig:
 
 
 PRESETS: dict[str, VisualReorientConfig] = {
-    "paper": VisualReorientConfig(),
+    "paper": VisualReorientConfig(scene=VisualSceneConfig(object_scales=(0.95, 1.0, 1.05))),
     # what a teacher learns first on a CPU: no randomisation or forces, and the reorientation
     # task's target curriculum (targets ≤ 0.8 rad first, +0.1 rad whenever more than 30 % of
     # an iteration's targets were reached); evaluation uses uniform SO(3) targets
@@ -313,8 +314,14 @@ class VisualReorientTask(TargetCurriculum):
             [i for i, s in enumerate(shapes) if s.name in names], device=dev
         )
         prefix = OBJECT_PREFIX
-        mesh_ids = objects_mod.find_mesh_ids(model, shapes, prefix)
-        self.table_np = objects_mod.shape_table(shapes, mesh_ids, prefix=prefix, model=model)
+        # the model fields come per variant (a shape at one scale); the rest is per shape and
+        # scaled per world (self.scale)
+        variants = object_variants(cfg.scene)
+        mesh_ids = objects_mod.find_mesh_ids(model, variants, prefix)
+        self.table_np = objects_mod.shape_table(variants, mesh_ids, prefix=prefix, model=model)
+        scales = list(cfg.scene.object_scales)
+        self.scales = torch.tensor(scales, dtype=torch.float32, device=dev)
+        self.nominal_scale = min(range(len(scales)), key=lambda k: abs(scales[k] - 1.0))
         slots = [objects_mod.slot_name(prefix, k) for k in range(objects_mod.MAX_PARTS)]
         self.obj_body, self.obj_geoms_np = objects_mod.check_slots(model, OBJECT_BODY, slots)
         # every shape's vertices (object frame = body frame), padded by repeating the first:
@@ -342,6 +349,10 @@ class VisualReorientTask(TargetCurriculum):
         n = num_envs
         z = torch.zeros
         self.shape = z(n, dtype=torch.long, device=dev)
+        self.scale = torch.ones(n, device=dev)
+        """[N] the object's scale in each world (``cfg.scene.object_scales``)."""
+        self.variant = z(n, dtype=torch.long, device=dev)
+        """[N] the row of ``table_np`` each world shows (shape × scales + scale index)."""
         self.mass = z(n, device=dev)
         self.friction = z(n, device=dev)
         self.kp = self.kp0.expand(n, -1).clone()
@@ -406,7 +417,14 @@ class VisualReorientTask(TargetCurriculum):
         pick = torch.randint(0, self.split_ids.numel(), (n,), generator=generator, device=dev)
         shape = self.split_ids[pick]
         self.shape[ids] = shape
-        rows, sh = ids.cpu().numpy(), shape.cpu().numpy()
+        k = len(self.scales)
+        if self.randomized and k > 1:
+            which = torch.randint(0, k, (n,), generator=generator, device=dev)
+        else:
+            which = torch.full((n,), self.nominal_scale, dtype=torch.long, device=dev)
+        self.scale[ids] = self.scales[which]
+        self.variant[ids] = shape * k + which
+        rows, sh = ids.cpu().numpy(), self.variant[ids].cpu().numpy()
         t = self.table_np
 
         def field(name):
@@ -535,7 +553,7 @@ class VisualReorientTask(TargetCurriculum):
             zero = torch.zeros_like(yaw)
             q_yaw = torch.stack((torch.cos(yaw / 2), zero, zero, torch.sin(yaw / 2)), -1)
             quat = quat_mul(q_yaw, self.stable_quat[shape, k])
-        v = self.shape_verts[self.shape[ids]]  # [n, V, 3]
+        v = self.shape_verts[self.shape[ids]] * self.scale[ids, None, None]  # [n, V, 3]
         lowest = quat_rotate(quat[:, None, :].expand(-1, v.shape[1], -1), v)[..., 2].amin(-1)
         self.lowest[ids] = lowest
         pos = torch.zeros((n, 3), device=dev)
@@ -667,7 +685,12 @@ class VisualReorientTask(TargetCurriculum):
         left = 1.0 - self.steps_on_target.float() / self.cfg.steps_per_target
         up = quat_rotate(st.obj_quat, torch.tensor([0.0, 0.0, 1.0], device=dev).expand_as(op))
         shape = torch.cat(
-            (self.shape_extent[self.shape], self.mass[:, None], self.friction[:, None]), -1
+            (
+                self.shape_extent[self.shape] * self.scale[:, None],
+                self.mass[:, None],
+                self.friction[:, None],
+            ),
+            -1,
         )
         policy = torch.cat(
             (jn, 0.1 * st.joint_vel, tn, last, op, st.obj_quat, self.target_quat,
@@ -682,10 +705,12 @@ class VisualReorientTask(TargetCurriculum):
         if self.depth is not None:
             gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
                 self._cpu_gen)  # fmt: skip
-            pts = self.depth(self.sim, self.clouds, self.target_quat, self.shape, gen)
+            pts = self.depth(
+                self.sim, self.clouds, self.target_quat, self.shape, gen, scale=self.scale
+            )
         elif self.clouds is not None:
             pts = self.clouds(st.body_pos, st.body_quat, st.obj_pos, st.obj_quat,
-                              self.target_quat, self.shape, self._gen)  # fmt: skip
+                              self.target_quat, self.shape, self._gen, scale=self.scale)  # fmt: skip
         if self.clouds is not None:
             out["points"] = pts.flatten(1)
             out["student"] = torch.cat((jn, tn, last), -1)
