@@ -217,10 +217,31 @@ def test_target_curriculum_draws_near_targets_and_widens():
     many = {"metrics/targets_reached": 0.09, "metrics/targets_failed": 0.01}
     out = t.curriculum(many)
     assert out["target_max_angle"] == pytest.approx(1.0) and out["targets_reached"] == 0.9
-    assert t.state_dict() == {"target_max_angle": pytest.approx(1.0)}
+    assert t.state_dict() == {"target_max_angle": pytest.approx(1.0), "curriculum_hist": []}
     t.target_max_angle = math.pi  # the protocol: uniform on SO(3)
     ang = rotations.quat_angle(t.sample_targets(cur, g), cur)
     assert ang.mean().item() == pytest.approx(math.pi / 2 + 2 / math.pi, abs=0.25)
+
+
+def test_curriculum_window_pools_iterations_and_resumes():
+    cfg = ReorientConfig(target_max_angle=0.8, curriculum_step=0.1, curriculum_threshold=0.3,
+                         curriculum_window=3)  # fmt: skip
+    t = ReorientVecEnv(4, "svh-like", cfg, nthread=1).task
+    lucky = {"metrics/targets_reached": 0.5, "metrics/targets_failed": 0.5}
+    poor = {"metrics/targets_reached": 0.1, "metrics/targets_failed": 0.9}
+    # one lucky iteration among poor ones does not widen the range (it would with window 1)
+    for stats in (poor, lucky, poor):
+        out = t.curriculum(stats)
+    assert out["target_max_angle"] == pytest.approx(0.8)
+    assert out["targets_reached_window"] == pytest.approx(0.7 / 3)
+    state = t.state_dict()
+    fresh = ReorientVecEnv(4, "svh-like", cfg, nthread=1).task
+    fresh.load_state_dict(state)  # a resumed run keeps its pool
+    for task in (t, fresh):
+        out = task.curriculum(lucky)  # (0.5 + 0.1 + 0.5) / 3 > 0.3: widened, the pool restarts
+        assert out["target_max_angle"] == pytest.approx(0.9)
+        assert task.state_dict()["curriculum_hist"] == []
+        assert task.curriculum(lucky)["target_max_angle"] == pytest.approx(0.9)  # a new pool
 
 
 def test_keep_easy_target_sampling_keeps_near_targets_while_widening():

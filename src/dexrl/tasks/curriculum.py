@@ -19,8 +19,8 @@ class TargetCurriculum:
     ``target_max_angle``, ``steps_on_target`` [N], ``target_quat`` [N, 4], ``prev_angle`` [N],
     ``num_envs`` and ``device``; its ``cfg``
     has ``success_tolerance``, ``steps_per_target``, ``curriculum_step``,
-    ``curriculum_threshold`` and optionally ``target_sampling`` ("upper-half" or
-    "keep-easy"); its metrics have ``targets_reached`` and ``targets_failed``."""
+    ``curriculum_threshold`` and optionally ``curriculum_window`` and ``target_sampling``
+    ("upper-half" or "keep-easy"); its metrics have ``targets_reached`` and ``targets_failed``."""
 
     def sample_targets(self, current: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """New targets [n, 4] for objects at orientations ``current`` [n, 4]: uniform on SO(3)
@@ -63,14 +63,26 @@ class TargetCurriculum:
         r = stats.get("metrics/targets_reached", 0.0)
         f = stats.get("metrics/targets_failed", 0.0)
         reached = r / (r + f) if r + f > 0 else 0.0
+        # the criterion: the share over the last curriculum_window iterations at this range
+        # (1: this iteration alone), so that the range widens on a trend, not on noise
+        window = int(getattr(self.cfg, "curriculum_window", 1))
+        hist = getattr(self, "_curriculum_hist", [])
+        hist = (hist + [(r, f)])[-window:]
+        sr, sf = sum(h[0] for h in hist), sum(h[1] for h in hist)
+        judged = sr / (sr + sf) if sr + sf > 0 else 0.0
         step = self.cfg.curriculum_step
-        if step > 0 and reached > self.cfg.curriculum_threshold:
+        if step > 0 and len(hist) >= window and judged > self.cfg.curriculum_threshold:
             self.target_max_angle = min(math.pi, self.target_max_angle + step)
-        return {"targets_reached": reached, "target_max_angle": self.target_max_angle}
+            hist = []  # the new range is judged on its own iterations
+        self._curriculum_hist = hist
+        return {"targets_reached": reached, "targets_reached_window": judged,
+                "target_max_angle": self.target_max_angle}  # fmt: skip
 
-    def state_dict(self) -> dict[str, float]:
+    def state_dict(self) -> dict:
         """Training state that a checkpoint keeps (the curriculum)."""
-        return {"target_max_angle": self.target_max_angle}
+        return {"target_max_angle": self.target_max_angle,
+                "curriculum_hist": [list(h) for h in getattr(self, "_curriculum_hist", [])]}  # fmt: skip
 
-    def load_state_dict(self, state: dict[str, float]) -> None:
+    def load_state_dict(self, state: dict) -> None:
         self.target_max_angle = float(state.get("target_max_angle", self.target_max_angle))
+        self._curriculum_hist = [tuple(h) for h in state.get("curriculum_hist", [])]

@@ -104,7 +104,9 @@ class ReorientTask(TargetCurriculum):
         self.num_fingers = len(hand.fingertips)
         self.substeps = self.cfg.scene.substeps
         self.max_episode_steps = self.cfg.max_episode_steps
-        self.weights = {"progress": 0.0, **self.cfg.weights}
+        self.weights = dict(self.cfg.weights)
+        if isinstance(self.cfg, ReorientConfig):  # configs stored before the term: it is off
+            self.weights.setdefault("progress", 0.0)
         n = num_envs
         self.target_quat = torch.zeros((n, 4), device=dev)
         self.target_quat[:, 0] = 1

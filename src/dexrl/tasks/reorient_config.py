@@ -77,6 +77,9 @@ class ReorientConfig:
     """Added to target_max_angle after each training iteration in which more than
     curriculum_threshold of the targets were reached (0: no curriculum)."""
     curriculum_threshold: float = 0.4
+    curriculum_window: int = 1
+    """Iterations whose targets are pooled for the curriculum's criterion (1: each iteration
+    alone); the pool restarts after each widening."""
     target_sampling: str = "upper-half"
     """How a target's angle θ is drawn below target_max_angle θ_max: "upper-half" U(max(tol +
     0.05, θ_max/2), θ_max), so that the targets get harder as the curriculum widens; "keep-easy"

@@ -143,6 +143,9 @@ class VisualReorientConfig:
     """Added to target_max_angle after each training iteration in which more than
     curriculum_threshold of the targets were reached (0: no curriculum)."""
     curriculum_threshold: float = 0.3
+    curriculum_window: int = 1
+    """Iterations whose targets are pooled for the curriculum's criterion (1: each iteration
+    alone); the pool restarts after each widening."""
     success_tolerance: float = 0.4
     """rad; the paper's success: orientation error below 0.4 rad."""
     steps_per_target: int = 120
