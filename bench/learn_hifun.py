@@ -3,12 +3,16 @@ both with the protocol (docs/tasks/hifun.md "Evaluation"):
 
     python bench/learn_hifun.py --task trigger-press --timesteps 3000 --seed 0
     python bench/learn_hifun.py --task unscrew --skill-steps 3000   # the residual skill first
+    python bench/learn_hifun.py --task unscrew --ablations all       # + the seed's Table 2 rows
 
 Each training is ``dexrl train hifun`` on the ``cpu`` preset with one thread; the printout is
 the evaluation success against online env steps and wall time for each, then the protocol's
 table (``--trials`` held-out episodes, ``--perturb-trials`` per perturbation) with the
-scripted demonstrator and the arm alone beside them. Runs go to ``--root``; a run folder that
-exists is resumed (or reused when it has its budget).
+scripted demonstrator and the arm alone beside them. ``--ablations`` adds the seed's Table 2
+rows, each the hierarchy with one thing changed and the same seed and budget: the warm start
+from demonstrations instead of DMP rollouts, one critic head, uniform intervention weights,
+no interventions. Runs go to ``--root``; a run folder that exists is resumed (or reused when
+it has its budget).
 """
 
 from __future__ import annotations
@@ -21,6 +25,22 @@ from dexrl import cli
 from dexrl.models.hifun_scene import TASKS
 from dexrl.runs.common import read_metrics
 from dexrl.runs.lifecycle import Run
+
+ABLATIONS = {
+    "demos": ["--set", "warm_start=demonstrations"],
+    "singlehead": ["--set", "multi_head=false"],
+    "uniform": ["--set", "agent.intervention_weighting=uniform"],
+    "nointerv": ["--set", "interventions=false"],
+}
+"""The seed's Table 2: name → what differs from the hierarchy (``dexrl train hifun --set``)."""
+
+
+def _ablations(text: str) -> list[str]:
+    names = list(ABLATIONS) if text == "all" else [t for t in text.split(",") if t]
+    bad = [n for n in names if n not in ABLATIONS]
+    if bad:
+        raise SystemExit(f"unknown ablation(s) {bad}; allowed: all, {', '.join(ABLATIONS)}")
+    return names
 
 
 def _train(root: Path, name: str, args: list[str], steps: int) -> Path:
@@ -61,7 +81,10 @@ def main() -> int:
     p.add_argument("--perturb-trials", type=int, default=20)
     p.add_argument("--root", default="runs/bench_hifun")
     p.add_argument("--no-flat", action="store_true", help="leave out the flat baseline")
+    p.add_argument("--ablations", default="",
+                   help=f"comma list of {', '.join(ABLATIONS)}, or all (default: none)")  # fmt: skip
     a = p.parse_args()
+    ablations = _ablations(a.ablations)
     t0 = time.time()
     root = Path(a.root)
     common = ["--task", a.task, "--seed", str(a.seed), "--set", "eval_every=500"]
@@ -74,6 +97,9 @@ def main() -> int:
     runs = [hier]
     if not a.no_flat:
         runs.append(_train(root, f"{a.task}-flat-s{a.seed}", [*common, "--set", "flat=true"],
+                           a.timesteps))  # fmt: skip
+    for name in ablations:
+        runs.append(_train(root, f"{a.task}-{name}-s{a.seed}", [*common, *extra, *ABLATIONS[name]],
                            a.timesteps))  # fmt: skip
     for r in runs:
         _curve(r)

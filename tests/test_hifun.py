@@ -163,6 +163,24 @@ def test_dmp_rollouts_reproduce_the_demonstration_from_new_starts():
     env.close()
 
 
+def test_table_rows_name_the_ablation():
+    from types import SimpleNamespace
+
+    from dexrl.eval.hifun_cli import row_name
+    from dexrl.learners import rlpd
+    from dexrl.learners.rlpd_core import RLPDConfig
+
+    def name(**kw):
+        return row_name(SimpleNamespace(cfg=SimpleNamespace(learner=rlpd.Config(**kw)), name="r"))
+
+    assert name() == "HiFun (ours): RLPD coordination, multi-head, kinesthetic-replay skill (r)"
+    assert "warm start from demonstrations" in name(warm_start="demonstrations")
+    assert "no interventions" in name(interventions=False)
+    assert "uniform intervention weights" in name(
+        agent=RLPDConfig(intervention_weighting="uniform"))  # fmt: skip
+    assert "single-head" in name(multi_head=False)
+
+
 def test_learner_config_is_checked():
     from dexrl.learners import rlpd
 

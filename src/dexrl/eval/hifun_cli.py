@@ -68,9 +68,15 @@ def row_name(run) -> str:
         return f"BC on {cfg.bc_demos} scripted demonstrations, {space} ({run.name})"
     if cfg.flat:
         return f"flat RLPD, arm + hand (HIL-SERL-like) ({run.name})"
-    kind = "multi-head" if cfg.multi_head else "single-head"
-    skill = "residual skill" if cfg.skill_run else "kinesthetic-replay skill"
-    return f"HiFun (ours): RLPD coordination, {kind}, {skill} ({run.name})"
+    parts = ["multi-head" if cfg.multi_head else "single-head",
+             "residual skill" if cfg.skill_run else "kinesthetic-replay skill"]  # fmt: skip
+    if cfg.warm_start != "dmp":
+        parts.append(f"warm start from {cfg.warm_start}")
+    if not cfg.interventions:
+        parts.append("no interventions")
+    elif cfg.agent.intervention_weighting != "iaw":
+        parts.append(f"{cfg.agent.intervention_weighting} intervention weights")
+    return f"HiFun (ours): RLPD coordination, {', '.join(parts)} ({run.name})"
 
 
 def rows_of(runs) -> list[tuple[str, object, object]]:
