@@ -162,10 +162,14 @@ def grasp_fraction(actuator: str) -> float | None:
 # - relative joint targets (1/24 rad per step at |a| = 1) from a grasp posture around the cube
 #   (trial T1 against T2: on targets ≤ 0.8 rad, 0.64 consecutive successes against random's
 #   0.31 after 2.1 M steps, where absolute targets + EMA gave 0.31 against 0.30);
-# - 20 Hz control with 5 physics steps of 10 ms (the seed's own 8 s / 160 steps).
+# - 20 Hz control with 5 physics steps of 10 ms (the seed's own 8 s / 160 steps);
+# - a progress term, 100 per radian turned toward the target (trial R9 against R3: on targets
+#   ≤ 0.8 rad 1.49 targets per episode after 15.1 M steps, where R3 had 1.28 after 19.6 M;
+#   level on the protocol, 0.073 against 0.070).
 PRESETS: dict[str, ReorientConfig] = {
     "paper": ReorientConfig(),
     "cpu": ReorientConfig(
+        weights={**_default_weights(), "progress": 100.0},
         target_max_angle=0.8,
         curriculum_step=0.1,
         curriculum_threshold=0.3,

@@ -219,11 +219,16 @@ class VisualReorientConfig:
 
 PRESETS: dict[str, VisualReorientConfig] = {
     "paper": VisualReorientConfig(scene=VisualSceneConfig(object_scales=(0.95, 1.0, 1.05))),
-    # what a teacher learns first on a CPU: no randomisation or forces, and the reorientation
+    # what a teacher learns first on a CPU: no randomisation or forces, the reorientation
     # task's target curriculum (targets ≤ 0.8 rad first, +0.1 rad whenever more than 30 % of
-    # an iteration's targets were reached); evaluation uses uniform SO(3) targets
+    # an iteration's targets were reached; evaluation uses uniform SO(3) targets), and lighter
+    # contact penalties (tip_height 0.1, pushed 0.5: trial V5 against V2, whose heavier ones
+    # paid the policy for keeping its fingers off the object)
     "cpu": VisualReorientConfig(
-        randomization=Randomization(enabled=False), target_max_angle=0.8, curriculum_step=0.1
+        randomization=Randomization(enabled=False),
+        target_max_angle=0.8,
+        curriculum_step=0.1,
+        weights={**_default_weights(), "tip_height": 0.1, "pushed": 0.5},
     ),
 }
 
