@@ -193,6 +193,21 @@ def test_sigterm_saves_checkpoint(tmp_path):
     assert int(float(_rows(run)[-1]["iteration"])) == ck["iteration"]
 
 
+def test_sigterm_waits_for_the_end_of_a_deferred_block():
+    import os
+    import signal
+
+    from dexrl.runtime import sigterm_as_interrupt
+
+    done = []
+    with pytest.raises(KeyboardInterrupt), sigterm_as_interrupt() as interrupts:
+        with interrupts.deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            done.append("committed")  # reached: the signal waits
+        done.append("after")  # not reached: it is raised at the end of the block
+    assert done == ["committed"]
+
+
 def test_eval_uses_uniform_targets_whatever_the_training_curriculum(tmp_path):
     """A cpu-preset run trains on near targets; evaluating it must not inherit them."""
     from dexrl.learners import rsl_ppo

@@ -48,20 +48,45 @@ def load_checkpoint(path, task: str | None = None, hand: str | None = None) -> d
     return ck
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt():
-    """SIGTERM raises KeyboardInterrupt inside the block, so that a killed run checkpoints."""
+class _Interrupts:
+    """What :func:`sigterm_as_interrupt` yields: ``deferred()`` holds a SIGTERM back until the
+    end of its block (an iteration's update, its metrics row and its checkpoint are then
+    committed together, never the one without the others), then raises it."""
 
-    def _raise(signum, frame):
+    def __init__(self) -> None:
+        self.holding = False
+        self.pending = False
+
+    def handler(self, signum, frame) -> None:
+        if self.holding:
+            self.pending = True
+            return
         raise KeyboardInterrupt
 
+    @contextlib.contextmanager
+    def deferred(self):
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt inside the block, so that a killed run checkpoints;
+    inside the yielded object's ``deferred()`` it waits for the end of that block."""
+    guard = _Interrupts()
     try:
-        old = signal.signal(signal.SIGTERM, _raise)
+        old = signal.signal(signal.SIGTERM, guard.handler)
     except ValueError:  # not the main thread: leave signals alone
-        yield
+        yield guard
         return
     try:
-        yield
+        yield guard
     finally:
         signal.signal(signal.SIGTERM, old)
 

@@ -154,7 +154,7 @@ def train(run, args, cfg, make_env, build: Callable[..., Algorithm]) -> int:
     interrupted = False
     obs = env.get_observations()
     alg.train_mode()
-    with sigterm_as_interrupt():
+    with sigterm_as_interrupt() as interrupts:
         try:
             while it < end_it and env_steps < end_steps and time.time() - t0 + last <= budget:
                 ts = time.time()
@@ -165,28 +165,30 @@ def train(run, args, cfg, make_env, build: Callable[..., Algorithm]) -> int:
                         alg.process_env_step(obs, reward * algo.reward_scale, done, extras)
                         logger.process_env_step(reward, done, extras)
                     alg.compute_returns(obs)
-                losses = update()
-                it += 1
-                env_steps += batch
-                last = time.time() - ts
-                row = {"iteration": it, "env_steps": env_steps, "steps_per_s": batch / last,
-                       **logger.summary()}  # fmt: skip
-                row.update({f"loss_{k}": float(v) for k, v in losses.items()})
-                row["learning_rate"] = float(alg.learning_rate)
-                row.update(algo.figures())
-                row["time_s"] = t_prev + time.time() - t0
-                if hasattr(env.task, "curriculum"):
-                    row.update(env.task.curriculum(row))
-                if not lead:
-                    continue
-                metrics.log(row)
-                for k, v in row.items():
-                    if k != "iteration" and isinstance(v, float) and math.isfinite(v):
-                        writer.add_scalar(k, v, it)
-                state = checkpoint_state(algo, env, it, env_steps)
-                run.save_checkpoint(state)
-                if it % cfg.save_interval == 0:
-                    run.save_checkpoint(state, f"model_{it}")
+                # the update, its row and its checkpoint commit together (a SIGTERM waits)
+                with interrupts.deferred():
+                    losses = update()
+                    it += 1
+                    env_steps += batch
+                    last = time.time() - ts
+                    row = {"iteration": it, "env_steps": env_steps, "steps_per_s": batch / last,
+                           **logger.summary()}  # fmt: skip
+                    row.update({f"loss_{k}": float(v) for k, v in losses.items()})
+                    row["learning_rate"] = float(alg.learning_rate)
+                    row.update(algo.figures())
+                    row["time_s"] = t_prev + time.time() - t0
+                    if hasattr(env.task, "curriculum"):
+                        row.update(env.task.curriculum(row))
+                    if not lead:
+                        continue
+                    metrics.log(row)
+                    for k, v in row.items():
+                        if k != "iteration" and isinstance(v, float) and math.isfinite(v):
+                            writer.add_scalar(k, v, it)
+                    state = checkpoint_state(algo, env, it, env_steps)
+                    run.save_checkpoint(state)
+                    if it % cfg.save_interval == 0:
+                        run.save_checkpoint(state, f"model_{it}")
                 if not args.quiet:
                     left = min((end_it - it) * last, budget - (time.time() - t0))
                     print(_progress(row, end_it, left, algo.loss_label), flush=True)
