@@ -81,10 +81,11 @@ def check_finite(cfg) -> None:
 
 def check_weights(
     weights: dict[str, float], terms: tuple[str, ...], optional: tuple[str, ...] = ()
-) -> None:
-    """Refuse reward weights that do not name exactly ``terms`` (those of ``optional`` may be
-    left out: they default to 0, so that configs stored before the term existed still load),
-    or that are not finite magnitudes (terms carry their sign; 0 disables a term)."""
+) -> dict[str, float]:
+    """The weights of every term of ``terms``, in that order; refuses weights that do not name
+    exactly ``terms`` (those of ``optional`` may be left out and are then 0, so that configs
+    stored before the term existed still load), or that are not finite magnitudes (terms
+    carry their sign; 0 disables a term)."""
     import math
 
     if not set(terms) - set(optional) <= set(weights) <= set(terms):
@@ -95,3 +96,4 @@ def check_weights(
             f"weights are magnitudes (terms carry their sign) and must be finite and >= 0 "
             f"(0 disables a term), got {bad}"
         )
+    return {k: float(weights.get(k, 0.0)) for k in terms}

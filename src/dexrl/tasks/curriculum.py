@@ -45,10 +45,18 @@ class TargetCurriculum:
 
     def angle_progress(self, angle: torch.Tensor) -> torch.Tensor:
         """The decrease of the angle to target since the previous step (rad, [N]): the
-        ``progress`` reward term, potential-based shaping (Ng et al. 1999, with γ = 1) whose signal is the
-        same at every distance from the target, where 1/(|Δθ| + ε) is nearly flat beyond 1 rad.
-        Call :meth:`remember_angle` after it, once the step's new targets are drawn."""
+        ``progress`` reward term, potential-based shaping (Ng et al. 1999, with γ = 1) whose
+        signal is the same at every distance from the target, where 1/(|Δθ| + ε) is nearly
+        flat beyond 1 rad. Call :meth:`advance_angle` after it."""
         return self.prev_angle - angle
+
+    def advance_angle(self, angle: torch.Tensor, obj_quat: torch.Tensor,
+                      hit: torch.Tensor) -> None:  # fmt: skip
+        """This step's angle ``angle`` [N] becomes the next step's reference, except in rows
+        ``hit`` (long [k]), whose new targets were just drawn: there it is measured again."""
+        self.prev_angle = angle.clone()
+        if hit.numel():
+            self.remember_angle(obj_quat[hit], hit)
 
     def desynchronise(self, generator: torch.Generator) -> None:
         """Spread the worlds over the per-target clock (training), so that they do not all

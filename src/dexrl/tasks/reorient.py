@@ -105,8 +105,6 @@ class ReorientTask(TargetCurriculum):
         self.substeps = self.cfg.scene.substeps
         self.max_episode_steps = self.cfg.max_episode_steps
         self.weights = dict(self.cfg.weights)
-        if isinstance(self.cfg, ReorientConfig):  # configs stored before the term: it is off
-            self.weights.setdefault("progress", 0.0)
         n = num_envs
         self.target_quat = torch.zeros((n, 4), device=dev)
         self.target_quat[:, 0] = 1
@@ -245,7 +243,7 @@ class ReorientTask(TargetCurriculum):
         if hit.numel():
             self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
             self.steps_on_target[hit] = 0
-        self.remember_angle(st.obj_quat)
+        self.advance_angle(angle, st.obj_quat, hit)
         dropped = terms["drop"] < 0
         timeout = terms["timeout"] < 0
         finished = self.consecutive_successes >= cfg.max_consecutive_successes

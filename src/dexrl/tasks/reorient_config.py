@@ -110,7 +110,10 @@ class ReorientConfig:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         if self.relative_step <= 0:
             raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
-        check_weights(self.weights, REWARD_TERMS, optional=("progress",))
+        # frozen: the checked weights, with a term left out by an older config at 0
+        object.__setattr__(
+            self, "weights", check_weights(self.weights, REWARD_TERMS, optional=("progress",))
+        )
 
 
 def target_position(hand: HandSpec, cube_size: float = 0.04) -> tuple[float, float, float]:

@@ -56,8 +56,8 @@ OBS_MODES = ("state", "synthetic-points", "depth-points")
 
 
 def _default_weights() -> dict[str, float]:
-    return {"success": 250.0, "rot": 1.0, "progress": 0.0, "fingertip": 20.0, "energy": 0.003, "pushed": 2.0,
-            "table": 0.0, "tip_height": 0.5, "drop": 50.0}  # fmt: skip
+    return {"success": 250.0, "rot": 1.0, "progress": 0.0, "fingertip": 20.0, "energy": 0.003,
+            "pushed": 2.0, "table": 0.0, "tip_height": 0.5, "drop": 50.0}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -202,7 +202,10 @@ class VisualReorientConfig:
             raise ValueError(f"objects must be one of {OBJECT_SPLITS}, got {self.objects!r}")
         if self.obs not in OBS_MODES:
             raise ValueError(f"obs must be one of {OBS_MODES}, got {self.obs!r}")
-        check_weights(self.weights, REWARD_TERMS, optional=("progress",))
+        # frozen: the checked weights, with a term left out by an older config at 0
+        object.__setattr__(
+            self, "weights", check_weights(self.weights, REWARD_TERMS, optional=("progress",))
+        )
         if self.steps_per_target < 1 or self.max_episode_steps < 1 or self.support_steps < 0:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
@@ -351,7 +354,7 @@ class VisualReorientTask(TargetCurriculum):
         self.substeps = cfg.scene.substeps
         self.control_dt = model.opt.timestep * cfg.scene.substeps
         self.max_episode_steps = cfg.max_episode_steps
-        self.weights = {"progress": 0.0, **cfg.weights}
+        self.weights = dict(cfg.weights)
         self.target_max_angle = float(cfg.target_max_angle)
         self.gravity0 = torch.as_tensor(model.opt.gravity, dtype=torch.float32, device=dev)
         n = num_envs
@@ -642,6 +645,7 @@ class VisualReorientTask(TargetCurriculum):
         self.steps_on_target += 1
         self.episode_steps += 1
         declared = self.declared.clone()
+        hit = success.new_zeros(0, dtype=torch.long)
         if cfg.done_action:
             # success is judged when the policy says done; no new target is drawn
             reached = success & declared
@@ -652,7 +656,7 @@ class VisualReorientTask(TargetCurriculum):
             if hit.numel():
                 self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
                 self.steps_on_target[hit] = 0
-        self.remember_angle(st.obj_quat)
+        self.advance_angle(angle, st.obj_quat, hit)
         self.consecutive_successes += reached.long()
         dropped = terms["drop"] < 0
         timeout = (self.steps_on_target >= cfg.steps_per_target) & ~reached & ~dropped
