@@ -121,10 +121,32 @@ def main() -> int:
                              for k in ev.METRICS}  # fmt: skip
     out = Path(a.root) / TASK / f"{stamp}-table"
     ev.write_tables(results, out)
+    training = training_table(opened)
+    (out / "training.md").write_text(training + "\n")
     print(f"evaluated in {time.time() - t:.0f} s; total {time.time() - t0:.0f} s; tables in {out}")
     print("PPO rows: mean ± std over training seeds of each run's mean over 3 evaluation seeds")
     print(ev.to_markdown(results))
+    print("\nThe trainings (from each run's metrics.csv, all its sittings together):\n")
+    print(training)
     return 0
+
+
+def training_table(opened: dict) -> str:
+    """One row per training run: its steps, its training wall time summed over every sitting
+    (the ``time_s`` column of metrics.csv), and the first training rollout with a success."""
+    lines = ["| variant | run | steps | training wall time (min) | first training success at |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for variant, vruns in opened.items():
+        for r in vruns:
+            rows = r.metrics().rows
+            steps = int(float(rows[-1]["timesteps"])) if rows else 0
+            times = [float(x["time_s"]) for x in rows if x.get("time_s")]
+            won = [int(float(x["timesteps"])) for x in rows
+                   if float(x.get("rollout/success_rate") or 0) > 0]  # fmt: skip
+            lines.append(f"| {variant} | {r.dir.name} | {steps:,} | "
+                         f"{times[-1] / 60 if times else float('nan'):.0f} | "
+                         f"{f'{won[0]:,} steps' if won else 'never'} |")  # fmt: skip
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
