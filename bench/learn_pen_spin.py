@@ -20,7 +20,11 @@ The bench spans sittings: run ``ROOT/pen-spin/<variant>-s<seed>`` is trained to 
 resumed from its checkpoint when it exists and is short of it, and skipped when it has it, so
 that the same command, interrupted (Ctrl-C or ``kill -TERM`` saves a checkpoint) and run again,
 goes on where it stopped. ``--train-only`` trains without evaluating (one process per core:
-give each its own ``--variants`` / ``--train-seeds``).
+give each its own ``--variants`` / ``--train-seeds``). A run's evaluation is kept in
+``RUN/eval/bench-*.json`` and reused while its checkpoint is the same (``--fresh`` evaluates
+again), so that finished runs can be evaluated while others still train. The output ends
+with one line per run: its steps, its training wall time over all its sittings, its first
+training success, and its own protocol result.
 
     python bench/learn_pen_spin.py --train-seeds 0 --variants full --timesteps 600000
 """
@@ -54,6 +58,9 @@ def main() -> int:
     p.add_argument("--variants", nargs="+", default=list(sb3_ppo.VARIANTS))
     p.add_argument("--train-only", action="store_true", help="train (or resume), do not evaluate")
     p.add_argument("--stochastic", action="store_true", help="also rows with sampled actions")
+    p.add_argument("--fresh", action="store_true",
+                   help="evaluate every run again (default: reuse RUN/eval/bench-*.json when "
+                        "its checkpoint, seeds and episodes are the same)")  # fmt: skip
     p.add_argument(
         "--baselines-only",
         action="store_true",
@@ -111,9 +118,12 @@ def main() -> int:
     opened = {variant: [Run.open(p) for p in paths] for variant, paths in runs.items()}
     results = pen_spin_cli.evaluate_baselines(next(iter(opened.values()))[0], cfg)
     modes = [True, False] if a.stochastic else [True]
+    evaluated: dict[str, dict] = {}
     for deterministic in modes:
         for variant, vruns in opened.items():
-            per_run = [pen_spin_cli.evaluate_run(r, cfg, deterministic) for r in vruns]
+            per_run = [run_result(r, cfg, deterministic, a.fresh) for r in vruns]
+            if deterministic:
+                evaluated.update({r.dir.name: res for r, res in zip(vruns, per_run)})
             name = pen_spin_cli.ROW_NAMES[variant] + ("" if deterministic else ", sampled actions")
             name += f" ({len(vruns)} training seeds)"
             results[name] = {k: (float(np.mean([r[k][0] for r in per_run])),
@@ -121,7 +131,7 @@ def main() -> int:
                              for k in ev.METRICS}  # fmt: skip
     out = Path(a.root) / TASK / f"{stamp}-table"
     ev.write_tables(results, out)
-    training = training_table(opened)
+    training = training_table(opened, evaluated)
     (out / "training.md").write_text(training + "\n")
     print(f"evaluated in {time.time() - t:.0f} s; total {time.time() - t0:.0f} s; tables in {out}")
     print("PPO rows: mean ± std over training seeds of each run's mean over 3 evaluation seeds")
@@ -131,11 +141,38 @@ def main() -> int:
     return 0
 
 
-def training_table(opened: dict) -> str:
+def run_result(run, cfg, deterministic: bool, fresh: bool) -> dict:
+    """The protocol metrics of one run, cached in ``RUN/eval/bench-*.json`` with the steps of
+    the checkpoint they were measured on: a later bench (another sitting, more seeds) reuses
+    them while the checkpoint, the seeds and the episodes are the same (``--fresh``: never)."""
+    import json
+
+    from dexrl.runs.common import atomic_write_text
+
+    steps = int(run.load_checkpoint()["timesteps"])
+    mode = "mean" if deterministic else "sampled"
+    path = run.dir / "eval" / f"bench-{mode}-e{cfg.episodes}.json"
+    key = {"timesteps": steps, "seeds": list(cfg.seeds), "episodes": cfg.episodes,
+           "max_steps": cfg.max_steps}  # fmt: skip
+    if not fresh and path.is_file():
+        cached = json.loads(path.read_text())
+        if all(cached.get(k) == v for k, v in key.items()):
+            print(f"{run.dir.name}: the evaluation at {steps:,} steps from {path}", flush=True)
+            return {k: tuple(v) for k, v in cached["result"].items()}
+    res = pen_spin_cli.evaluate_run(run, cfg, deterministic)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps({**key, "result": res}, indent=1))
+    return res
+
+
+def training_table(opened: dict, evaluated: dict | None = None) -> str:
     """One row per training run: its steps, its training wall time summed over every sitting
-    (the ``time_s`` column of metrics.csv), and the first training rollout with a success."""
-    lines = ["| variant | run | steps | training wall time (min) | first training success at |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    (the ``time_s`` column of metrics.csv), the first training rollout with a success, and its
+    own protocol result (mean over the evaluation seeds) where it was evaluated."""
+    evaluated = evaluated or {}
+    lines = ["| variant | run | steps | training wall time (min) | first training success at "
+             "| its final rotation (rad) | its success rate |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
     for variant, vruns in opened.items():
         for r in vruns:
             rows = r.metrics().rows
@@ -145,7 +182,10 @@ def training_table(opened: dict) -> str:
                    if float(x.get("rollout/success_rate") or 0) > 0]  # fmt: skip
             lines.append(f"| {variant} | {r.dir.name} | {steps:,} | "
                          f"{times[-1] / 60 if times else float('nan'):.0f} | "
-                         f"{f'{won[0]:,} steps' if won else 'never'} |")  # fmt: skip
+                         f"{f'{won[0]:,} steps' if won else 'never'} | "
+                         + " | ".join(f"{evaluated[r.dir.name][k][0]:.3g}"
+                                      if r.dir.name in evaluated else "–"
+                                      for k in ("rotation", "success")) + " |")  # fmt: skip
     return "\n".join(lines)
 
 
