@@ -439,3 +439,29 @@ def test_cli_end_to_end(tmp_path, capsys):
     exported = torch.jit.load(str(run / "export" / "policy.pt"))
     got = exported(torch.as_tensor(obs)).detach().numpy()
     np.testing.assert_allclose(got, np.clip(expect, -1, 1), atol=1e-5)
+
+
+def test_learn_std_false_keeps_the_exploration_std(tmp_path):
+    from dexrl import cli
+    from dexrl.learners import sb3_ppo
+    from dexrl.runs.lifecycle import Run
+
+    root = tmp_path / "runs"
+    common = ["--preset", "cpu", "--hand", HAND, "--set", "n_envs=1", "--set", "n_steps=128",
+              "--set", "batch_size=64", "--set", "max_episode_steps=100", "--set", "n_epochs=2",
+              "--set", "ent_coef=0.5", "--run-dir", str(root), "--quiet"]  # fmt: skip
+
+    def log_std(name):
+        model = sb3_ppo.load_model(Run.open(root / "pen-spin" / name))[0]
+        return model.policy.log_std.detach().clone()
+
+    for name, learn in (("fixed", "false"), ("learned", "true")):
+        args = ["--timesteps", "256", "--name", name, "--set", f"learn_std={learn}", *common]
+        assert cli.main(["train", "pen-spin", *args]) == 0
+    init = torch.full_like(log_std("fixed"), -2.3)
+    torch.testing.assert_close(log_std("fixed"), init)  # four updates, then the same
+    assert (log_std("learned") > init).all()  # a large entropy bonus raises a learned std
+    # a resumed run keeps it frozen (requires_grad is not in SB3's zip)
+    run = str(root / "pen-spin" / "fixed")
+    assert cli.main(["train", "pen-spin", "--resume", run, "--timesteps", "384", "--quiet"]) == 0
+    torch.testing.assert_close(log_std("fixed"), init)

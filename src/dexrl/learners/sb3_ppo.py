@@ -68,6 +68,12 @@ class Config:
     """Env steps of a run (``--timesteps`` overrides it)."""
     log_std_init: float = 0.0
     """Initial log std of the Gaussian policy (SB3's default 0: std 1, the action range)."""
+    learn_std: bool = True
+    """Learn the log std (SB3's behaviour). False keeps it at ``log_std_init`` for the whole
+    run: SB3 has no such option, so the parameter is frozen after the model is built or
+    loaded (its gradient is never computed, and Adam skips it). In the pen-spinning bench the
+    learned std drifted: to 0.20–0.23 with the entropy bonus, in the two full-variant seeds
+    that failed, and down to 0.07 without it (docs/tasks/pen-spin.md)."""
     use_sde: bool = False
     """Generalised state-dependent exploration (SB3 ``use_sde``); off in the paper."""
     sde_sample_freq: int = -1
@@ -270,6 +276,15 @@ def make_model(cfg: Config, venv, seed: int, tb: str, verbose: int, device: str 
                tensorboard_log=tb, seed=seed, verbose=verbose, device=device)  # fmt: skip
 
 
+def freeze_std(model) -> None:
+    """Keep the policy's exploration std where it is (``learn_std=false``)."""
+    log_std = getattr(model.policy, "log_std", None)
+    if not isinstance(log_std, torch.nn.Parameter):
+        raise TypeError(f"learn_std=false needs a Gaussian policy with a log_std parameter; "
+                        f"{type(model.policy).__name__} has none")  # fmt: skip
+    log_std.requires_grad_(False)
+
+
 def train(run, args) -> int:
     """SB3's ``learn`` for ``run`` (a :class:`dexrl.runs.lifecycle.Run`); see the module doc."""
     from stable_baselines3.common.vec_env import VecNormalize
@@ -293,6 +308,8 @@ def train(run, args) -> int:
         if cfg.normalize:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=cfg.gamma)
         model = make_model(cfg, venv, run.seed, tb, verbose, run.meta.get("device", "cpu"))
+    if not cfg.learn_std:
+        freeze_std(model)
     metrics = run.metrics()
     metrics.truncate_after("timesteps", model.num_timesteps)
     end = args.timesteps or cfg.total_timesteps
