@@ -84,16 +84,16 @@ def main() -> int:
         return 0
     stamp = time.strftime("%Y%m%d-%H%M%S")
     runs: dict[str, list[str]] = {}
+    steps: dict[str, int] = {}  # run folder → its checkpoint's steps
     t0 = time.time()
     sets = [x for kv in a.set for x in ("--set", kv)]
     for variant in a.variants:
         for seed in a.train_seeds:
             t = time.time()
             path = Path(a.root) / TASK / f"{variant}-s{seed}"
-            done = 0
-            if (path / "checkpoints" / "latest.pt").is_file():
-                done = sb3_ppo.load_model(Run.open(path))[0].num_timesteps
+            done = checkpoint_steps(path)
             runs.setdefault(variant, []).append(str(path))
+            steps[str(path)] = done
             if done >= a.timesteps:
                 print(f"{variant} seed {seed}: {done:,} steps already → {path}", flush=True)
                 continue
@@ -104,7 +104,7 @@ def main() -> int:
                            "--threads", "1", "--quiet"])  # fmt: skip
             if rc != 0:
                 return rc
-            n = sb3_ppo.load_model(Run.open(path))[0].num_timesteps
+            n = steps[str(path)] = checkpoint_steps(path)
             dt = time.time() - t
             print(f"trained {variant} seed {seed}: {done:,} → {n:,} steps in {dt:.0f} s "
                   f"({(n - done) / dt:.0f} steps/s) → {path}", flush=True)  # fmt: skip
@@ -121,7 +121,8 @@ def main() -> int:
     evaluated: dict[str, dict] = {}
     for deterministic in modes:
         for variant, vruns in opened.items():
-            per_run = [run_result(r, cfg, deterministic, a.fresh) for r in vruns]
+            per_run = [run_result(r, steps[path], cfg, deterministic, a.fresh)
+                       for path, r in zip(runs[variant], vruns)]  # fmt: skip
             if deterministic:
                 evaluated.update({r.dir.name: res for r, res in zip(vruns, per_run)})
             name = pen_spin_cli.ROW_NAMES[variant] + ("" if deterministic else ", sampled actions")
@@ -141,15 +142,22 @@ def main() -> int:
     return 0
 
 
-def run_result(run, cfg, deterministic: bool, fresh: bool) -> dict:
-    """The protocol metrics of one run, cached in ``RUN/eval/bench-*.json`` with the steps of
-    the checkpoint they were measured on: a later bench (another sitting, more seeds) reuses
-    them while the checkpoint, the seeds and the episodes are the same (``--fresh``: never)."""
+def checkpoint_steps(path: Path) -> int:
+    """The env steps of run ``path``'s latest checkpoint (0 when it has none)."""
+    if not (path / "checkpoints" / "latest.pt").is_file():
+        return 0
+    return int(Run.open(path).load_checkpoint()["timesteps"])
+
+
+def run_result(run, steps: int, cfg, deterministic: bool, fresh: bool) -> dict:
+    """The protocol metrics of one run, cached in ``RUN/eval/bench-*.json`` with ``steps``,
+    those of the checkpoint they were measured on: a later bench (another sitting, more seeds)
+    reuses them while the checkpoint, the seeds and the episodes are the same (``--fresh``:
+    never)."""
     import json
 
     from dexrl.runs.common import atomic_write_text
 
-    steps = int(run.load_checkpoint()["timesteps"])
     mode = "mean" if deterministic else "sampled"
     path = run.dir / "eval" / f"bench-{mode}-e{cfg.episodes}.json"
     key = {"timesteps": steps, "seeds": list(cfg.seeds), "episodes": cfg.episodes,
@@ -165,11 +173,10 @@ def run_result(run, cfg, deterministic: bool, fresh: bool) -> dict:
     return res
 
 
-def training_table(opened: dict, evaluated: dict | None = None) -> str:
+def training_table(opened: dict, evaluated: dict) -> str:
     """One row per training run: its steps, its training wall time summed over every sitting
     (the ``time_s`` column of metrics.csv), the first training rollout with a success, and its
-    own protocol result (mean over the evaluation seeds) where it was evaluated."""
-    evaluated = evaluated or {}
+    own protocol result (mean over the evaluation seeds)."""
     lines = ["| variant | run | steps | training wall time (min) | first training success at "
              "| its final rotation (rad) | its success rate |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -178,14 +185,13 @@ def training_table(opened: dict, evaluated: dict | None = None) -> str:
             rows = r.metrics().rows
             steps = int(float(rows[-1]["timesteps"])) if rows else 0
             times = [float(x["time_s"]) for x in rows if x.get("time_s")]
+            minutes = f"{times[-1] / 60:.0f}" if times else "–"
             won = [int(float(x["timesteps"])) for x in rows
                    if float(x.get("rollout/success_rate") or 0) > 0]  # fmt: skip
-            lines.append(f"| {variant} | {r.dir.name} | {steps:,} | "
-                         f"{times[-1] / 60 if times else float('nan'):.0f} | "
-                         f"{f'{won[0]:,} steps' if won else 'never'} | "
-                         + " | ".join(f"{evaluated[r.dir.name][k][0]:.3g}"
-                                      if r.dir.name in evaluated else "–"
-                                      for k in ("rotation", "success")) + " |")  # fmt: skip
+            first = f"{won[0]:,} steps" if won else "never"
+            res = evaluated[r.dir.name]
+            lines.append(f"| {variant} | {r.dir.name} | {steps:,} | {minutes} | {first} | "
+                         f"{res['rotation'][0]:.3g} | {res['success'][0]:.3g} |")  # fmt: skip
     return "\n".join(lines)
 
 
