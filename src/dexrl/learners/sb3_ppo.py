@@ -96,12 +96,15 @@ PRESETS: dict[str, Config] = {
     # × 256 steps per update (2048), minibatch 512; exploration std 0.1 (log_std_init −2.3:
     # the std-0.2 jitter of PS6 turned the held pen backwards by ~2.6 rad an episode, and a
     # gait survives no noise at all); normalize (rewards span 0.1 to −200). Dropped: gSDE
-    # (PS5 dropped the pen sooner)
+    # (PS5 dropped the pen sooner). The std is kept at 0.1 (learn_std=False, trial PS12): learned,
+    # it rose to 0.20–0.23 under the entropy bonus in the bench's seeds that failed, and fell
+    # to 0.05 without the bonus (PS11), where the pen is only held
     "cpu": Config(
         n_envs=8,
         n_steps=256,
         batch_size=512,
         log_std_init=-2.3,
+        learn_std=False,
         normalize=True,
         total_timesteps=1_500_000,
     ),  # fmt: skip
