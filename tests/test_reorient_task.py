@@ -192,6 +192,25 @@ def test_grasp_reset_and_relative_actions():
     assert torch.allclose(after - before, step, atol=1e-6)
 
 
+def test_policy_velocities_give_the_actor_the_critics_velocities():
+    plain, fast = _env(), _env(policy_velocities=True)
+    for env in (plain, fast):
+        env.reset()
+        for _ in range(3):  # let the cube and the fingers move
+            obs, *_ = env.step(torch.rand(4, env.num_actions) * 2 - 1)
+    p, vp, c = plain.observe()["policy"], fast.observe()["policy"], fast.observe()["critic"]
+    j = fast.task.joint_lo.numel()
+    assert vp.shape[1] == p.shape[1] + j + 6
+    # the added values are the critic's joint velocities and cube velocities, scaled alike
+    st = fast.state()
+    extra = vp[:, p.shape[1] :]
+    assert torch.allclose(extra[:, :j], 0.1 * st.joint_vel)
+    assert torch.allclose(extra[:, j : j + 3], st.obj_linvel)
+    assert torch.allclose(extra[:, j + 3 :], 0.1 * st.obj_angvel)
+    assert extra.abs().sum() > 0
+    assert c.shape[1] == vp.shape[1] + plain.observe()["critic"].shape[1] - p.shape[1]
+
+
 def test_bad_config_is_refused():
     with pytest.raises(ValueError, match="weights"):
         ReorientConfig(weights=dict(ReorientConfig().weights, dist=-10))

@@ -272,6 +272,8 @@ class ReorientTask(TargetCurriculum):
             (jp, tips, rel_pos, rel_quat, st.obj_quat, self.target_quat, self.last_action, ctrl),
             -1,
         )
+        if self.cfg.policy_velocities:
+            policy = torch.cat((policy, 0.1 * st.joint_vel, st.obj_linvel, 0.1 * st.obj_angvel), -1)
         n = st.obj_pos.shape[0]
         left = 1.0 - self.steps_on_target.float() / self.cfg.steps_per_target
         critic = torch.cat(

@@ -86,6 +86,12 @@ class ReorientConfig:
     U(tol + 0.05, θ_max), so that easy targets stay in the mix while it widens."""
     target_position: tuple[float, float, float] | None = None
     """Override of the DoA rule, in the palm frame (m)."""
+    policy_velocities: bool = False
+    """Also give the actor the cube's linear and angular velocities and the joint velocities
+    (the critic always has them). A departure, labelled: the paper's actor sees positions only
+    and must infer motion through its LSTM, which the `cpu` preset's MLP actor cannot; Isaac
+    Lab's Shadow cube actor sees them. On a real hand the cube's would come from two successive
+    pose estimates."""
     scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
 
     def __post_init__(self) -> None:
