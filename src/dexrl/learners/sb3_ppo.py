@@ -73,7 +73,9 @@ class Config:
     run: SB3 has no such option, so the parameter is frozen after the model is built or
     loaded (its gradient is never computed, and Adam skips it). In the pen-spinning bench the
     learned std drifted: up to 0.20–0.23 with the entropy bonus, in the two full-variant
-    seeds that failed, and down to 0.05 without it (trial PS11; docs/tasks/pen-spin.md)."""
+    seeds that failed, and down to 0.05 without it (trial PS11); kept at 0.1, every seed of the
+    bench's full row twirled by 1 M steps (trial PS12, the `cpu` preset since;
+    docs/tasks/pen-spin.md)."""
     use_sde: bool = False
     """Generalised state-dependent exploration (SB3 ``use_sde``); off in the paper."""
     sde_sample_freq: int = -1
