@@ -92,6 +92,20 @@ def test_resume_eval_plot_export(run, capsys):
     assert "match PyTorch" in capsys.readouterr().out
 
 
+def test_per_target_clocks_are_spread_after_a_resume_too(tmp_path):
+    # 6 steps per iteration, 12 per target: only worlds whose clocks were spread can time out
+    # in an iteration's first 6 steps (a resume used to restart every clock at 0)
+    args = [*TINY, "--set", "num_envs=32", "--set", "steps_per_target=12", "--quiet"]
+    assert main(["train", "reorient", "--run-dir", str(tmp_path), "--name", "c", "--seed", "5",
+                 "--iterations", "1", *args]) == 0  # fmt: skip
+    run = tmp_path / "reorient" / "c"
+    assert main(["train", "reorient", "--resume", str(run), "--iterations", "1", "--quiet",
+                 "--threads", "1"]) == 0  # fmt: skip
+    first, resumed = _rows(run)
+    for row in (first, resumed):
+        assert float(row["episodes_ended"]) > 0 and float(row["ended_by_timeout"]) > 0
+
+
 def test_resume_drops_rows_after_checkpoint(run, tmp_path):
     # a row logged after the last checkpoint (a crash between log and save) is dropped
     import shutil

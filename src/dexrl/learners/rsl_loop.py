@@ -111,8 +111,6 @@ def train(run, args, cfg, make_env, build: Callable[..., Algorithm]) -> int:
     seed = run.seed + 1000 * rank  # each rank its own worlds
     torch.manual_seed(seed)
     env = make_env(run, cfg.num_envs, seed, threads=threads, backend=backend, device=device)
-    if hasattr(env.task, "desynchronise"):  # spread per-target clocks over the worlds
-        env.task.desynchronise(env.generator)
     try:
         algo = build(env, device, multi_gpu)
     except BaseException:
@@ -131,6 +129,11 @@ def train(run, args, cfg, make_env, build: Callable[..., Algorithm]) -> int:
             torch.manual_seed(seed + it)
             env.seed(seed + it)
         env.reset()  # new episodes; the env's generator state was restored just above
+    if hasattr(env.task, "desynchronise"):
+        # spread the per-target clocks over the worlds, after a resume's reset too: with every
+        # clock at 0 no target can time out in the first steps_per_target steps, the share of
+        # targets reached reads high, and the curriculum widened on it (trial R10's resume)
+        env.task.desynchronise(env.generator)
     if multi_gpu:
         alg.broadcast_parameters()
     lead = rank == 0
