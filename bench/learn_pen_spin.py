@@ -7,8 +7,9 @@ The paper trains ≥ 200k steps with n_steps 8192 (``--preset paper``). This CPU
 defaults to ``--preset cpu`` (``dexrl.learners.sb3_ppo.PRESETS`` and
 ``dexrl.tasks.pen_spin.PRESETS``: trial PS7's recipe, 8 worlds × 256 steps per update,
 exploration std fixed at 0.1 (PS12), VecNormalize, the task's 0.5 Hz clock, twist progress
-weighted 50) and a fixed budget per run (``--timesteps``, default 1 M steps: about 65 minutes of one free thread;
-trials PS7 and PS10 first succeeded at 560–630 k steps).
+weighted 50) and a fixed budget per run (``--timesteps``, default 1 M steps: 36–44 minutes of
+one thread in the fixed-std bench, two trainings on a 2-core machine; its runs first
+succeeded at 625–911 k steps).
 Rows: the scripted phase-timed gait, the searched open-loop gait (a reference), the random
 policy, then PPO (full), PPO (sparse reward) and PPO (no touch), each trained with every
 ``--train-seeds`` seed. Every run is evaluated with the same protocol (3 evaluation seeds ×

@@ -197,7 +197,7 @@ def test_policy_velocities_give_the_actor_the_critics_velocities():
     for env in (plain, fast):
         env.reset()
         for _ in range(3):  # let the cube and the fingers move
-            obs, *_ = env.step(torch.rand(4, env.num_actions) * 2 - 1)
+            env.step(torch.rand(4, env.num_actions) * 2 - 1)
     p, vp, c = plain.observe()["policy"], fast.observe()["policy"], fast.observe()["critic"]
     j = fast.task.joint_lo.numel()
     assert vp.shape[1] == p.shape[1] + j + 6
@@ -208,7 +208,8 @@ def test_policy_velocities_give_the_actor_the_critics_velocities():
     assert torch.allclose(extra[:, j : j + 3], st.obj_linvel)
     assert torch.allclose(extra[:, j + 3 :], 0.1 * st.obj_angvel)
     assert extra.abs().sum() > 0
-    assert c.shape[1] == vp.shape[1] + plain.observe()["critic"].shape[1] - p.shape[1]
+    # the critic still holds the whole policy group and its own extras
+    assert c.shape[1] - vp.shape[1] == plain.observe()["critic"].shape[1] - p.shape[1]
 
 
 def test_bad_config_is_refused():
