@@ -183,7 +183,7 @@ def test_set_parses_types():
     assert e.target_max_angle < 1  # the cpu task preset's curriculum
 
 
-def test_sigterm_saves_checkpoint(tmp_path):
+def test_sigterm_saves_checkpoint(tmp_path, capsys):
     import os
     import signal
     import subprocess
@@ -198,6 +198,12 @@ def test_sigterm_saves_checkpoint(tmp_path):
     deadline = time.time() + 120
     while not (run / "checkpoints" / "model_4.pt").is_file() and time.time() < deadline:
         time.sleep(0.2)
+    # while it trains, a second training of the same folder is refused before any work
+    capsys.readouterr()
+    assert main(["train", "reorient", "--resume", str(run), "--iterations", "1",
+                 "--threads", "1"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "being trained by another process" in err and f"pid {proc.pid}" in err, err
     proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, out
@@ -205,6 +211,10 @@ def test_sigterm_saves_checkpoint(tmp_path):
     ck = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
     assert ck["iteration"] >= 4
     assert int(float(_rows(run)[-1]["iteration"])) == ck["iteration"]
+    # the killed process's claim went with it: the run resumes
+    assert main(["train", "reorient", "--resume", str(run), "--iterations", "1", "--quiet",
+                 "--threads", "1"]) == 0  # fmt: skip
+    assert int(float(_rows(run)[-1]["iteration"])) == ck["iteration"] + 1
 
 
 def test_sigterm_waits_for_the_end_of_a_deferred_block():

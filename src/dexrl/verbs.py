@@ -88,6 +88,9 @@ def train(task: str, argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         run = lifecycle.open_or_create(task, args)
-        return int(run.learner_module().train(run, args) or 0)
+        try:
+            return int(run.learner_module().train(run, args) or 0)
+        finally:
+            run.unlock()
     except (lifecycle.CheckpointError, ValueError, KeyError, FileExistsError) as e:
         return _fail(f"train {task}", e.args[0] if isinstance(e, KeyError) and e.args else e)

@@ -74,6 +74,48 @@ class Run:
         self.dir = Path(path)
         self.meta = meta
         self.cfg = cfg
+        self._lock = None  # the open lock file while this process trains the run
+
+    # ------------------------------------------------------------------------------ lock
+    LOCK = ".lock"
+
+    def lock(self) -> None:
+        """Claim the run folder for this process's training, or refuse before any work.
+
+        Two processes training one folder both write its checkpoints and metrics and corrupt
+        the run. The claim is an exclusive ``flock`` on ``RUN/.lock``, which the kernel
+        releases when the process ends however it ends (a killed run leaves no stale lock);
+        the file holds the owner's pid for the error message. Where ``fcntl`` does not exist
+        (Windows) the claim is skipped."""
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return
+        if self._lock is not None:
+            return
+        path = self.dir / self.LOCK
+        f = open(path, "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            owner = f.read().strip() or "unknown"
+            f.close()
+            raise CheckpointError(
+                f"run folder '{self.dir}' is being trained by another process (pid {owner}); "
+                f"wait for it to end or stop it (kill -TERM {owner} saves and exits)"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        self._lock = f
+
+    def unlock(self) -> None:
+        """Release :meth:`lock`'s claim (also released when the process ends)."""
+        if self._lock is not None:
+            self._lock.close()  # closing the descriptor drops the flock
+            self._lock = None
 
     # ------------------------------------------------------------------------------ create
     @classmethod
@@ -204,9 +246,11 @@ def train_parser(task: str, learner: str | None = None) -> argparse.ArgumentPars
 
 
 def open_or_create(task: str, args: argparse.Namespace) -> Run:
-    """The run of ``dexrl train``: reopened with ``--resume`` (no ``--set`` then), else new.
+    """The run of ``dexrl train``: reopened with ``--resume`` (no ``--set`` then), else new,
+    and claimed for this process (:meth:`Run.lock`; the caller releases it with
+    :meth:`Run.unlock`).
 
-    Under torchrun every rank builds the same config; rank 0 creates the folder."""
+    Under torchrun every rank builds the same config; rank 0 creates and claims the folder."""
     rank, _, world = distributed_info()
     if args.resume:
         if args.sets:
@@ -218,6 +262,8 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
             raise ValueError(
                 f"'{args.resume}' was trained by '{run.learner}', not '{args.learner}'"
             )
+        if rank == 0:
+            run.lock()  # another process training this folder is refused here
         return run
     hand = args.hand or registry.default_hand(task)
     registry.check_hand(task, hand)  # unknown hands refused before any work
@@ -236,6 +282,9 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
         check(cfg.learner, task, hand, env=None)
     if world > 1 and args.name is None:
         raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
-    return Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
-                      preset=args.preset, backend=args.backend, device=args.device,
-                      world_size=world, write=rank == 0, learner=args.learner)  # fmt: skip
+    run = Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
+                     preset=args.preset, backend=args.backend, device=args.device,
+                     world_size=world, write=rank == 0, learner=args.learner)  # fmt: skip
+    if rank == 0:
+        run.lock()
+    return run
