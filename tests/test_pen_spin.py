@@ -3,6 +3,7 @@ and the CLI end to end (train → resume → eval → plot → play → export).
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import math
@@ -429,6 +430,17 @@ def test_cli_end_to_end(tmp_path, capsys):
     for row in ("scripted gait", "random", "PPO (full)", "PPO (no touch)"):
         assert row in md
     assert "±" in md and (run / "eval" / "eval.csv").is_file()
+    # --set changes every row's task alike (here: 5-step episodes), in a table of its own
+    assert cli.main(["eval", str(run), "--rows", str(run_b), *ev_args,
+                     "--set", "max_episode_steps=5", "--set", "init_noise=0.01"]) == 0  # fmt: skip
+    out = run / "eval" / "set-max_episode_steps-5_init_noise-0.01" / "eval.csv"
+    with out.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 5 and all(float(r["length_mean"]) <= 5 for r in rows), rows
+    assert (run / "eval" / "eval.md").read_text() == md  # the protocol's table is untouched
+    capsys.readouterr()
+    assert cli.main(["eval", str(run), *ev_args, "--set", "touch=false"]) == 2
+    assert "cannot change at evaluation" in capsys.readouterr().err
     assert cli.main(["plot", str(run), str(run_b), "--max-steps", "30"]) == 0
     for png in ("training_curves.png", "touch_a.png", "contact_heatmap_b.png"):
         assert (run / "plots" / png).stat().st_size > 0

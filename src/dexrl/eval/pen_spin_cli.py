@@ -41,35 +41,64 @@ def row_name(run) -> str:
     return ROW_NAMES[variant_of(run.cfg.task)]
 
 
+# settings that define a variant or the policy's interface: an evaluation cannot change them
+FIXED_AT_EVAL = ("touch", "sparse", "actuators")
+
+
+def perturbed(task_cfg, sets: list[str] | tuple[str, ...] = ()):
+    """``task_cfg`` with the evaluation's ``--set`` items applied (a changed scene or start:
+    ``init_noise``, ``scene.friction``, ``scene.pen_mass``, ...). Settings of
+    :data:`FIXED_AT_EVAL` are refused: they define the variant and the observation the
+    policy was trained on."""
+    from dexrl import config as config_mod
+
+    for item in sets:
+        key = item.split("=", 1)[0].strip()
+        path = config_mod.resolve_key(task_cfg, key)
+        if path.split(".")[0] in FIXED_AT_EVAL:
+            raise ValueError(
+                f"--set {item}: '{path}' defines the variant and the policy's observation and "
+                f"cannot change at evaluation; allowed are the scene, start and task settings "
+                f"but {', '.join(FIXED_AT_EVAL)}"
+            )
+    return config_mod.apply_sets(task_cfg, list(sets))
+
+
 def evaluate_baselines(run, cfg: ev.EvalConfig, threads: int = 1,
-                       baselines=ev.BASELINES) -> dict:  # fmt: skip
-    """The baseline rows on ``run``'s hand and task settings, with full reward and touch on."""
-    base_cfg = replace(run.cfg.task, touch=True, sparse=False)
+                       baselines=ev.BASELINES, sets=()) -> dict:  # fmt: skip
+    """The baseline rows on ``run``'s hand and task settings (with ``sets`` applied), with full
+    reward and touch on."""
+    base_cfg = perturbed(replace(run.cfg.task, touch=True, sparse=False), sets)
     return {name: ev.evaluate(lambda n: make_env(run, n, threads=threads, task_cfg=base_cfg),
                               lambda env, seed, name=name: ev.baseline(name, env, seed), cfg)
             for name in baselines}  # fmt: skip
 
 
-def evaluate_run(run, cfg: ev.EvalConfig, deterministic: bool = True, threads: int = 1) -> dict:
+def evaluate_run(run, cfg: ev.EvalConfig, deterministic: bool = True, threads: int = 1,
+                 sets=()) -> dict:  # fmt: skip
     """The protocol metrics of ``run``'s PPO policy (mean actions unless ``deterministic`` is
-    False)."""
+    False), in its task with ``sets`` applied."""
     from dexrl.learners import sb3_ppo
 
+    task_cfg = perturbed(run.cfg.task, sets)
     actor = sb3_ppo.load_actor(run, deterministic=deterministic)
-    return ev.evaluate(lambda n: make_env(run, n, threads=threads), lambda env, seed: actor, cfg)
+    return ev.evaluate(lambda n: make_env(run, n, threads=threads, task_cfg=task_cfg),
+                       lambda env, seed: actor, cfg)  # fmt: skip
 
 
 def evaluate_rows(targets: list[str], cfg: ev.EvalConfig, deterministic: bool = True,
-                  threads: int = 1, baselines=ev.BASELINES) -> dict:  # fmt: skip
+                  threads: int = 1, baselines=ev.BASELINES, sets=()) -> dict:  # fmt: skip
     """The baseline rows (on the first run's hand and task, full reward, touch on), then one
-    PPO row per run or shipped policy."""
+    PPO row per run or shipped policy; ``sets`` changes every row's task alike."""
     runs = [open_target(t)[0] for t in targets]
-    results = evaluate_baselines(runs[0], cfg, threads, baselines)
+    for run in runs:  # a bad --set fails before any episode
+        perturbed(run.cfg.task, sets)
+    results = evaluate_baselines(runs[0], cfg, threads, baselines, sets)
     for run in runs:
         name = row_name(run) + ("" if deterministic else ", sampled actions")
         while name in results:
             name += "'"
-        results[name] = evaluate_run(run, cfg, deterministic, threads)
+        results[name] = evaluate_run(run, cfg, deterministic, threads, sets)
     return results
 
 
@@ -82,6 +111,9 @@ def eval_main(target: str, argv: list[str]) -> int:
     p.add_argument("--out", default=None, help="folder for eval.csv / eval.md (default RUN/eval)")
     p.add_argument("--stochastic", action="store_true", help="sample PPO actions (not the mean)")
     p.add_argument("--threads", type=int, default=1, help="physics threads")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="change every row's task alike, e.g. init_noise=0.015 or "
+                        "scene.friction=0.6 (a robustness test; tables in RUN/eval/set-...)")  # fmt: skip
     a = p.parse_args(argv)
     if a.episodes < 1:
         print("dexrl eval: --episodes must be >= 1", file=sys.stderr)
@@ -89,11 +121,18 @@ def eval_main(target: str, argv: list[str]) -> int:
     cfg = ev.EvalConfig(seeds=tuple(a.seeds), episodes=a.episodes, max_steps=a.max_steps)
     try:
         _, out_dir = open_target(target)
-        results = evaluate_rows([target, *a.rows], cfg, not a.stochastic, a.threads)
-    except CheckpointError as e:
-        print(f"dexrl eval: {e}", file=sys.stderr)
+        results = evaluate_rows([target, *a.rows], cfg, not a.stochastic, a.threads,
+                                sets=a.sets)  # fmt: skip
+    except (CheckpointError, ValueError, KeyError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"dexrl eval: {msg}", file=sys.stderr)
         return 2
-    csv_path, md_path = ev.write_tables(results, a.out or out_dir / "eval")
+    default_out = out_dir / "eval"
+    if a.sets:  # a perturbed table never overwrites the protocol's
+        slug = "_".join(x.replace("=", "-").replace("/", "-").replace(" ", "") for x in a.sets)
+        default_out = default_out / f"set-{slug}"
+        print("task changed for every row: " + ", ".join(a.sets))
+    csv_path, md_path = ev.write_tables(results, a.out or default_out)
     print(ev.to_markdown(results))
     print(f"dexrl: wrote {csv_path} and {md_path}")
     return 0
