@@ -47,7 +47,7 @@ FIXED_AT_EVAL = ("touch", "sparse", "actuators")
 
 def perturbed(task_cfg, sets: list[str] | tuple[str, ...] = ()):
     """``task_cfg`` with the evaluation's ``--set`` items applied (a changed scene or start:
-    ``init_noise``, ``scene.friction``, ``scene.pen_mass``, ...). Settings of
+    ``init_noise``, ``scene.pen_mass``, ...). Settings of
     :data:`FIXED_AT_EVAL` are refused: they define the variant and the observation the
     policy was trained on."""
     from dexrl import config as config_mod
@@ -113,7 +113,7 @@ def eval_main(target: str, argv: list[str]) -> int:
     p.add_argument("--threads", type=int, default=1, help="physics threads")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="change every row's task alike, e.g. init_noise=0.015 or "
-                        "scene.friction=0.6 (a robustness test; tables in RUN/eval/set-...)")  # fmt: skip
+                        "scene.pen_mass=0.03 (a robustness test; tables in RUN/eval/set-...)")  # fmt: skip
     a = p.parse_args(argv)
     if a.episodes < 1:
         print("dexrl eval: --episodes must be >= 1", file=sys.stderr)

@@ -124,7 +124,9 @@ class PenSceneConfig:
     pen_mass: float = 0.015
     """Pen mass (kg)."""
     friction: float = 1.0
-    """Sliding friction of the pen."""
+    """Sliding friction of the pen. MuJoCo's contact takes the larger of the two geoms'
+    frictions, so a value below the fingers' (1.0 on both hands) changes nothing: measured,
+    0.6 gave every pen-spinning row to the digit."""
     timestep: float = 0.004
     """Physics step (s). 4 ms steps the Menagerie hand 2.2× faster than 2 ms (its mesh
     collisions dominate a step) and gave the same baselines (docs/tasks/pen-spin.md)."""
