@@ -86,7 +86,8 @@ class Run:
         the run. The claim is an exclusive ``flock`` on ``RUN/.lock``, which the kernel
         releases when the process ends however it ends (a killed run leaves no stale lock);
         the file holds the owner's pid for the error message. Where ``fcntl`` does not exist
-        (Windows) the claim is skipped."""
+        (Windows), or the file system has no ``flock`` (some network mounts), the claim is
+        skipped."""
         try:
             import fcntl
         except ImportError:  # pragma: no cover - not POSIX
@@ -97,7 +98,7 @@ class Run:
         f = open(path, "a+")
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:  # held by another process
             f.seek(0)
             owner = f.read().strip() or "unknown"
             f.close()
@@ -105,6 +106,9 @@ class Run:
                 f"run folder '{self.dir}' is being trained by another process (pid {owner}); "
                 f"wait for it to end or stop it (kill -TERM {owner} saves and exits)"
             ) from None
+        except OSError:  # no flock on this file system: train unclaimed, as without fcntl
+            f.close()
+            return
         f.seek(0)
         f.truncate()
         f.write(f"{os.getpid()}\n")
