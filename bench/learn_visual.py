@@ -12,7 +12,7 @@ the curriculum trains first), with the training set's objects and the held-out o
 the success rate (the first target within 0.4 rad), the median time to success, targets per
 episode and drops per 100 episodes, and the training throughput (env-steps/s including the
 PPO updates), then the throughput of the student's two observations (stage-1 synthetic
-clouds, stage-2 rendered depth clouds). The teacher counts as having learned where its success
+clouds, stage-2 rendered depth clouds) and of the student's network, acting and learning. The teacher counts as having learned where its success
 is above both baselines'. Student rows (DAgger on either cloud) will join here once a teacher
 is good enough to distil.
 """
@@ -57,6 +57,43 @@ def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
             points = env.get_observations()["points"].shape[1] // 4
             rows.append((obs, n, points, obs_rate, step_rate))
             env.close()
+    return rows
+
+
+def student_throughput(worlds: int = 256, steps: int = 16) -> list[tuple]:
+    """Samples per second of the point-cloud student's network, one thread: acting (a forward
+    pass without gradients for ``worlds`` worlds, as in a DAgger rollout) and learning (a
+    truncated-BPTT chunk of ``steps`` steps × ``worlds`` worlds, step by step with gradients,
+    then the backward pass, as rsl_rl's ``Distillation.update`` does), for the ``cpu``
+    preset's PointNet (64, 128, 256) on 128 points per source and a smaller one. The
+    per-point MLP runs on every point of every sample, so its cost grows with both."""
+    from tensordict import TensorDict
+
+    from dexrl.learners.point_student import PointRNNModel
+
+    torch.set_num_threads(1)
+    rows = []
+    for features, per_source in (((64, 128, 256), 128), ((32, 64, 128), 64)):
+        points = 3 * per_source  # hand, object, goal
+        pts = torch.rand(worlds, points, 4)
+        pts[..., 3] = torch.randint(0, 3, (worlds, points)).float()
+        o = TensorDict({"points": pts.reshape(worlds, -1), "student": torch.randn(worlds, 27)},
+                       batch_size=[worlds])  # fmt: skip
+        model = PointRNNModel(o, {"student": ["points", "student"]}, "student", 10,
+                              hidden_dims=(256, 128), rnn_type="gru", rnn_hidden_dim=128,
+                              point_features=features)  # fmt: skip
+        with torch.no_grad():
+            model(o)
+            t = time.perf_counter()
+            for _ in range(4):
+                model(o)
+            act_rate = 4 * worlds / (time.perf_counter() - t)
+        model.reset()
+        t = time.perf_counter()
+        loss = sum(model(o).square().mean() for _ in range(steps))
+        loss.backward()
+        learn_rate = steps * worlds / (time.perf_counter() - t)
+        rows.append((features, points, act_rate, learn_rate))
     return rows
 
 
@@ -114,6 +151,12 @@ def print_throughput(hand: str) -> None:
     print("|---|---|---|---|---|")
     for obs, n, p, obs_rate, step_rate in cloud_throughput(hand):
         print(f"| {obs} | {n} | {p} | {obs_rate:,.0f} | {step_rate:,.0f} |")
+    print("\n| student PointNet widths | points per world | acting (samples / s) | "
+          "learning, forward + backward (samples / s) |")  # fmt: skip
+    print("|---|---|---|---|")
+    for features, points, act_rate, learn_rate in student_throughput():
+        print(f"| {', '.join(map(str, features))} | {points} | {act_rate:,.0f} | "
+              f"{learn_rate:,.0f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -194,3 +194,14 @@ def test_step_logger_bookkeeping():
     # an iteration where nothing ended repeats the episode figures
     log.process_env_step(torch.zeros(2), torch.tensor([False, False]), extras)
     assert log.summary()["episode_reward"] == 5.0
+
+
+def test_progress_line_eta_never_negative():
+    """A --minutes budget overrun by the last iteration's length prints ETA 0m00s, not a
+    negative time; an unknown remaining time prints '?'."""
+    from dexrl.learners.rsl_loop import _progress
+
+    row = {"iteration": 3, "env_steps": 8192, "steps_per_s": 70.0, "reward": 0.5}
+    assert _progress(row, 10, -163.0, "").endswith("ETA 0m00s")
+    assert _progress(row, 10, 125.0, "").endswith("ETA 2m05s")
+    assert _progress(row, 10, float("nan"), "").endswith("ETA ?")

@@ -84,6 +84,7 @@ def _progress(row: dict, end_it, left_s: float, loss_label: str) -> str:
     def get(k):
         return row.get(k, float("nan"))
 
+    left_s = max(left_s, 0.0)  # a --minutes budget overrun by the last iteration reads 0, not < 0
     left = "?" if not math.isfinite(left_s) else f"{int(left_s) // 60}m{int(left_s) % 60:02d}s"
     loss = f"{loss_label} {get('loss_' + loss_label):.4f} | " if loss_label else ""
     std = f"std {row['action_std']:.2f} | " if "action_std" in row else ""
