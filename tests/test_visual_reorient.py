@@ -234,6 +234,11 @@ def test_done_action_ends_the_episode():
     a[1, 9] = 1.0
     _, _, term, _, ex = e.step(a)
     assert term.tolist() == [False, True] and ex["end_reason"][1] == EndReason.FINISHED
+    # declared far from its target (the targets start > 0.4 rad away): a failed target, so
+    # that the curriculum's share of targets reached counts it
+    m = ex["final_metrics"]
+    assert m["angle_to_target"][1] > e.task.cfg.success_tolerance
+    assert m["targets_failed"].tolist() == [0.0, 1.0] and m["targets_reached"][1] == 0
     e.close()
 
 

@@ -666,7 +666,9 @@ class VisualReorientTask(TargetCurriculum):
         metrics = {
             "angle_to_target": angle,
             "targets_reached": reached.float(),
-            "targets_failed": (dropped | timeout).float(),
+            # a "done" declared away from the target fails it: the curriculum's share of
+            # targets reached counts it among the ended targets, not as if it never ended
+            "targets_failed": (dropped | timeout | (declared & ~reached)).float(),
             "consecutive_successes": self.consecutive_successes.float(),
             "tips_touching": st.tip_touch.sum(-1),
             "on_table": st.on_table,
