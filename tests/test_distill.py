@@ -81,6 +81,32 @@ def test_resume_eval_export(runs):
         teacher.with_name("moved").rename(teacher)
 
 
+def test_teacher_labels_are_clipped_to_the_action_range(runs):
+    """The teacher's actions label the student clipped to [−1, 1], the range the env applies
+    (teacher_action_clip=0: as the teacher gives them); its weights are the PPO actor's."""
+    from dataclasses import replace
+
+    from dexrl.learners.point_student import RNNClippedTeacher
+    from dexrl.runs.lifecycle import Run
+
+    _, teacher, student = runs
+    run, tr = Run.open(student), Run.open(teacher)
+    env = rsl_ppo.make_env(run, 4, 0, threads=1)
+    labels = {}
+    for clip in (1.0, 0.0):
+        alg = rsl_distill.make_distill(env, replace(run.cfg.learner, teacher_action_clip=clip),
+                                       tr.cfg.learner)  # fmt: skip
+        rsl_distill.load_teacher(alg, tr)
+        assert isinstance(alg.teacher, RNNClippedTeacher) == (clip > 0)
+        with torch.no_grad():  # a teacher whose actions leave the range
+            alg.teacher.mlp[-1].weight.mul_(1e3)
+            alg.teacher.mlp[-1].bias.mul_(1e3)
+            labels[clip] = alg.teacher(env.get_observations())
+    assert labels[0.0].abs().max() > 1
+    torch.testing.assert_close(labels[1.0], labels[0.0].clamp(-1, 1))
+    env.close()
+
+
 def test_bad_teacher_refused(runs, capsys):
     root, teacher, student = runs
     cases = {

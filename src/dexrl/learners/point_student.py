@@ -99,12 +99,39 @@ class PointRNNModel(RNNModel):
             self.proprio_normalizer.update(rest)
 
 
-# ------------------------------------------------------------------ the "done" label
-class _ErrorLabel:
-    """Mixin: the wrapped teacher acts as trained and appends the env's ``aux`` observation
-    (tol − orientation error, rad, privileged) as one more output, the label of the student's
-    auxiliary head. Its parameters are exactly the teacher's (the PPO checkpoint loads
-    strictly); only ``output_dim`` is one less than the env's action count."""
+# ------------------------------------------------------------------ the teacher's labels
+class _ClippedLabel:
+    """Mixin: the wrapped teacher's actions, clipped to [−clip, clip] (the range the env
+    clips every action to) before they label the student. A PPO actor's mean is unbounded,
+    and off its own state distribution, where DAgger's student takes it, it can be far
+    outside the range (a Visual Dexterity teacher's reached 7 where the env applies 1): the
+    env acts alike on all of them, and unclipped they dominate the behaviour-cloning loss.
+    ``clip`` 0 keeps them as the teacher gives them. Its parameters are exactly the
+    teacher's: the PPO checkpoint loads strictly."""
+
+    def __init__(self, *args, action_clip: float = 1.0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.action_clip = float(action_clip)
+
+    def forward(self, obs, masks=None, hidden_state=None, stochastic_output=False):
+        act = super().forward(obs, masks, hidden_state, stochastic_output)
+        return act.clamp(-self.action_clip, self.action_clip) if self.action_clip > 0 else act
+
+
+class MLPClippedTeacher(_ClippedLabel, MLPModel):
+    """An MLP teacher (rsl-ppo with ``rnn_type=none``) whose actions are clipped."""
+
+
+class RNNClippedTeacher(_ClippedLabel, RNNModel):
+    """A recurrent teacher whose actions are clipped."""
+
+
+class _ErrorLabel(_ClippedLabel):
+    """Mixin: the wrapped teacher acts as trained (its actions clipped, :class:`_ClippedLabel`)
+    and appends the env's ``aux`` observation (tol − orientation error, rad, privileged) as
+    one more output, the label of the student's auxiliary head. Its parameters are exactly the
+    teacher's (the PPO checkpoint loads strictly); only ``output_dim`` is one less than the
+    env's action count."""
 
     label_group = "aux"
 

@@ -44,6 +44,12 @@ class Config:
     """Run folder of an rsl-distill run whose student (its ``latest.pt``) initialises this
     one: Visual Dexterity's stage 2 on rendered clouds fine-tuned from the stage-1 student on
     synthetic ones (the networks must match; a resumed run keeps its own weights)."""
+    teacher_action_clip: float = 1.0
+    """The teacher's actions are clipped to [−clip, clip], the range the env clips every
+    action to, before they label the student (0: unclipped). A PPO actor's mean is unbounded
+    and, in the states the student visits, far outside the range (a Visual Dexterity
+    teacher's reached 7): the env applies those as the range's edge, and unclipped they
+    dominate the loss (trial S1, docs/tasks/visual-dexterity.md)."""
     done_label: bool = False
     """The student's last action is an auxiliary head labelled with the env's ``aux`` group
     (tol − orientation error), which the env reads as its done action (visual-reorient with
@@ -101,6 +107,9 @@ class Config:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.learning_rate < 1 or self.max_grad_norm < 0 or self.action_noise_std < 0:
             raise ValueError("learning_rate must be in (0, 1), max_grad_norm and noise >= 0")
+        if self.teacher_action_clip < 0:
+            raise ValueError(f"teacher_action_clip must be >= 0 (0: unclipped), got "
+                             f"{self.teacher_action_clip}")  # fmt: skip
 
 
 PRESETS: dict[str, Config] = {
@@ -135,12 +144,17 @@ def student_groups(cfg: Config) -> list[str]:
 
 
 def teacher_model_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config) -> dict:
-    """The teacher's rsl_rl model config, exactly as trained (with ``done_label``: wrapped to
-    append the error label, :mod:`dexrl.learners.point_student`)."""
+    """The teacher's rsl_rl model config, exactly as trained, wrapped to clip its actions
+    (``teacher_action_clip``) and with ``done_label`` to append the error label
+    (:mod:`dexrl.learners.point_student`)."""
     model = rsl_ppo.train_cfg(teacher_cfg)["actor"]
+    kind = "RNN" if model["class_name"] == "RNNModel" else "MLP"
     if cfg.done_label:
-        kind = "RNN" if model["class_name"] == "RNNModel" else "MLP"
         model["class_name"] = f"dexrl.learners.point_student:{kind}TeacherWithErrorLabel"
+    elif cfg.teacher_action_clip > 0:
+        model["class_name"] = f"dexrl.learners.point_student:{kind}ClippedTeacher"
+    if cfg.done_label or cfg.teacher_action_clip > 0:
+        model["action_clip"] = cfg.teacher_action_clip
     return model
 
 
