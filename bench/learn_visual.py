@@ -3,24 +3,27 @@
     python bench/learn_visual.py --minutes 60 --hand three-finger [--set setting=air]
     python bench/learn_visual.py --skip-train RUN --episodes 30
 
-Trains the privileged teacher from scratch (``dexrl train visual-reorient``, preset ``cpu``:
-no randomisation, targets ≤ 0.8 rad first, widened as it learns), then runs the protocol of
+Trains the privileged teacher from scratch (``dexrl train visual-reorient``, preset ``cpu``: no
+randomisation, targets ≤ 0.8 rad first, widened as it learns), then runs the protocol of
 docs/tasks/visual-dexterity.md (seeds 42, 663, 9049; ``--episodes`` per seed) for the trained
 policy, a uniform-random policy and a zero-action policy on the same hand, setting and config:
 on uniform SO(3) targets (the protocol) and on targets ≤ ``--max-angle`` rad (the reduced task
 the curriculum trains first), with the training set's objects and the held-out ones. It prints
 the success rate (the first target within 0.4 rad), the median time to success, targets per
-episode and drops per 100 episodes, and the training throughput (env-steps/s including the
-PPO updates), then the throughput of the student's two observations (stage-1 synthetic
-clouds, stage-2 rendered depth clouds) and of the student's network, acting and learning. The teacher counts as having learned where its success
-is above both baselines'. Student rows (DAgger on either cloud) will join here once a teacher
-is good enough to distil.
+episode and drops per 100 episodes, and the training throughput (env-steps/s including the PPO
+updates), then the throughput of the student's two observations (stage-1 synthetic clouds,
+stage-2 rendered depth clouds) and of the student's network, acting and learning. The teacher
+counts as having learned where its success is above both baselines'. Given a student (an
+``rsl-distill`` run), the same table holds its teacher's row too (``--teacher RUN``, default the
+teacher its config names), evaluated in its own env on the same seeds and objects, and the
+student's share of its teacher's success.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import torch
 from _learn_common import parser, print_training, threads, train_or_open
@@ -103,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-angle", type=float, default=0.8, help="the reduced task's targets")
     p.add_argument("--quiet", action="store_true", help="no per-iteration training lines")
     p.add_argument("--throughput-only", action="store_true", help="only the point-cloud figures")
+    p.add_argument("--teacher", default=None, metavar="RUN",
+                   help="a student's teacher run, evaluated beside it (default: the teacher "
+                        "its config names, where that folder exists)")  # fmt: skip
     a = p.parse_args(argv)
     if a.throughput_only:
         print_throughput(a.hand)
@@ -113,21 +119,33 @@ def main(argv: list[str] | None = None) -> int:
     rows = read_metrics(run)
     ev = ["--episodes", str(a.episodes), "--seeds", a.seeds, "--num-envs", str(a.num_envs),
           *threads(a)]  # fmt: skip
+    meta = json.loads((run / "run.json").read_text())
+    student = meta.get("learner") == "rsl-distill"
+    teacher = a.teacher or (meta["config"]["learner"]["teacher"] if student else None)
+    if student and not a.teacher and not Path(teacher).is_dir():
+        print(f"bench: the student's teacher '{teacher}' is not here; --teacher RUN adds it")
+        teacher = None
+    sources = [(run, pol, pol) for pol in POLICIES]
+    if teacher:  # the teacher in its own env (privileged state), on the same seeds and objects
+        sources.insert(1, (Path(teacher), "trained", "teacher"))
     table = []
     for objects in ("train", "held-out"):
         for near in (None, a.max_angle):
-            for pol in POLICIES:
+            for src, pol, label in sources:
                 extra = ["--objects", objects] + (
                     [] if near is None else ["--max-angle", str(near)]
                 )
-                rc = dexrl_main(["eval", str(run), *ev, "--policy", pol, *extra])
+                rc = dexrl_main(["eval", str(src), *ev, "--policy", pol, *extra])
                 if rc:
                     return rc
                 name = f"{pol}-{objects}" + ("" if near is None else f"-near{near:g}")
-                r = json.loads((run / "eval" / f"{name}.json").read_text())["all"]
-                table.append((objects, "SO(3)" if near is None else f"≤ {near:g} rad", pol, r))
-    print_training(run, a, rows, ("reward", "metrics/angle_to_target", "targets_reached",
-                                  "target_max_angle", "metrics/tips_touching"))  # fmt: skip
+                r = json.loads((src / "eval" / f"{name}.json").read_text())["all"]
+                table.append((objects, "SO(3)" if near is None else f"≤ {near:g} rad", label, r))
+    trend = ("reward", "metrics/angle_to_target", "targets_reached", "target_max_angle",
+             "metrics/tips_touching")  # fmt: skip
+    if student:
+        trend = ("loss_behavior", *trend[1:], "ended_by_finished", "metrics/declared_success")
+    print_training(run, a, rows, trend)
     print("\n| objects | targets | policy | success | median time to success (s) | "
           "targets / episode | drops / 100 |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
@@ -135,12 +153,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {objects} | {targets} | {pol} | {r['success']:.2f} | "
               f"{r['median_time_to_success']:.2f} | {r['targets']:.2f} | "
               f"{r['drops_per_100']:.1f} |")  # fmt: skip
-    for objects, targets in {(o, t) for o, t, _, _ in table}:
+    for objects, targets in dict.fromkeys((o, t) for o, t, _, _ in table):  # table order
         rs = {pol: r for o, t, pol, r in table if (o, t) == (objects, targets)}
         best = max(rs["random"]["success"], rs["zero"]["success"])
         verdict = "ABOVE" if rs["trained"]["success"] > best else "NOT above"
-        print(f"bench: {objects} objects, {targets} targets: teacher {verdict} both baselines "
+        who = "student" if student else "teacher"
+        print(f"bench: {objects} objects, {targets} targets: {who} {verdict} both baselines "
               f"(success {rs['trained']['success']:.2f} against {best:.2f})")  # fmt: skip
+        if "teacher" in rs:  # the issue's bar: the student keeps >= 70 % of its teacher's
+            t = rs["teacher"]["success"]
+            ratio = rs["trained"]["success"] / t if t > 0 else float("nan")
+            print(f"bench: {objects} objects, {targets} targets: student / teacher success "
+                  f"{rs['trained']['success']:.2f} / {t:.2f} = {ratio:.2f} (bar: >= 0.70)")  # fmt: skip
     print_throughput(a.hand)
     return 0
 
