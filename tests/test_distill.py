@@ -187,3 +187,26 @@ def test_bc_loss_falls_on_a_fixed_batch():
         assert all(torch.equal(a, b) for a, b in zip(alg.teacher.get_hidden_state(), memory))
     after = bc_loss()
     assert losses["behavior"] > 0 and after < 0.5 * before, (before, after)
+
+
+def test_point_encoder_standardises_the_coordinates():
+    """The PointNet's coordinates are standardised per axis by running statistics of the
+    points seen in training (a few centimetres of workspace become unit spread), the source
+    ids untouched; point_normalization=false keeps them raw."""
+    from dexrl.learners.point_student import PointEncoder
+
+    gen = torch.Generator().manual_seed(0)
+    n, p = 64, 30
+    xyz = torch.tensor([0.05, -0.02, 0.12]) + 0.03 * torch.randn(n, p, 3, generator=gen)
+    src = torch.randint(0, 3, (n, p, 1), generator=gen).float()
+    flat = torch.cat((xyz, src), -1).reshape(n, -1)
+    enc = PointEncoder(4, 3, (8,))
+    enc.update_normalization(flat)
+    z = enc.xyz_normalizer(enc.split(flat)[0]).reshape(-1, 3)
+    torch.testing.assert_close(z.mean(0), torch.zeros(3), atol=1e-4, rtol=0)
+    torch.testing.assert_close(z.std(0), torch.ones(3), atol=2e-2, rtol=0)
+    assert torch.equal(enc.split(flat)[1], src[..., 0].long())
+    assert {"xyz_normalizer._mean", "xyz_normalizer._std"} <= set(enc.state_dict())
+    raw = PointEncoder(4, 3, (8,), normalize=False)
+    raw.update_normalization(flat)
+    assert torch.equal(raw.xyz_normalizer(xyz), xyz)

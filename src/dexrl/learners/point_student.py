@@ -31,9 +31,18 @@ from torch import nn
 
 
 class PointEncoder(nn.Module):
-    """PointNet: a shared MLP over the points (x, y, z, one-hot source), then a max pool."""
+    """PointNet: a shared MLP over the points (x, y, z, one-hot source), then a max pool.
 
-    def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...]) -> None:
+    With ``normalize`` the coordinates are standardised per axis by running statistics over
+    all points seen in training (:meth:`update_normalization`) before the MLP. A hand's
+    workspace is a few centimetres: raw coordinates of ~0.03 m against a one-hot of 1 and
+    the biases leave the first layer's outputs nearly the same at every point, so that the
+    max pool carries almost no geometry, and Adam's steps of ~lr per weight take ~10⁴
+    updates to scale them up (trial S5: a student without points reached the same loss as
+    one with them)."""
+
+    def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...],
+                 normalize: bool = True) -> None:  # fmt: skip
         super().__init__()
         self.point_dim, self.num_sources = point_dim, num_sources
         layers, d = [], 3 + num_sources
@@ -42,13 +51,24 @@ class PointEncoder(nn.Module):
             d = f
         self.mlp = nn.Sequential(*layers)
         self.out_dim = d
+        # eps well below the coordinates' spread (rsl_rl's default 1e-2 m is a third of it)
+        self.xyz_normalizer = EmpiricalNormalization(3, eps=1e-5) if normalize else nn.Identity()
+
+    def split(self, flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """[.., P·point_dim] → the points' xyz [.., P, 3] and their source ids [.., P]."""
+        pts = flat.reshape(*flat.shape[:-1], -1, self.point_dim)
+        return pts[..., :3], pts[..., 3].round().long().clamp(0, self.num_sources - 1)
 
     def forward(self, flat: torch.Tensor) -> torch.Tensor:
-        pts = flat.reshape(*flat.shape[:-1], -1, self.point_dim)
-        xyz = pts[..., :3]
-        src = pts[..., 3].round().long().clamp(0, self.num_sources - 1)
+        xyz, src = self.split(flat)
+        xyz = self.xyz_normalizer(xyz)
         onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
         return self.mlp(torch.cat((xyz, onehot), -1)).amax(-2)
+
+    def update_normalization(self, flat: torch.Tensor) -> None:
+        """Running per-axis statistics of the coordinates of ``flat``'s points."""
+        if isinstance(self.xyz_normalizer, EmpiricalNormalization):
+            self.xyz_normalizer.update(self.split(flat)[0].reshape(-1, 3))
 
 
 class PointRNNModel(RNNModel):
@@ -57,8 +77,10 @@ class PointRNNModel(RNNModel):
     def __init__(self, obs, obs_groups, obs_set, output_dim, hidden_dims=(256, 128),
                  activation="relu", obs_normalization=True, distribution_cfg=None,
                  rnn_type="gru", rnn_hidden_dim=256, rnn_num_layers=1, point_dim=4,
-                 num_sources=3, point_features=(64, 128, 256)) -> None:  # fmt: skip
-        self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features))
+                 num_sources=3, point_features=(64, 128, 256),
+                 point_normalization=True) -> None:  # fmt: skip
+        self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
+                           bool(point_normalization))  # fmt: skip
         self._proprio_normalization = obs_normalization
         # the parent normalises the whole latent: here only the proprioception is normalised
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False,
@@ -69,14 +91,14 @@ class PointRNNModel(RNNModel):
         groups, _ = super()._get_obs_dim(obs, obs_groups, obs_set)
         if len(groups) < 1:
             raise ValueError("PointRNNModel needs the point group first in its obs groups")
-        point_dim, num_sources, features = self._point_cfg
+        point_dim, num_sources, features, normalize = self._point_cfg
         width = obs[groups[0]].shape[-1]
         if width % point_dim:
             raise ValueError(
                 f"point group '{groups[0]}' has {width} values, not a multiple of point_dim "
                 f"{point_dim}"
             )
-        self.encoder = PointEncoder(point_dim, num_sources, features)
+        self.encoder = PointEncoder(point_dim, num_sources, features, normalize)
         rest = sum(obs[g].shape[-1] for g in groups[1:])
         self.proprio_normalizer = (
             EmpiricalNormalization(rest) if self._proprio_normalization and rest else nn.Identity()
@@ -94,6 +116,7 @@ class PointRNNModel(RNNModel):
         return self.rnn(self._features(obs), masks, hidden_state).squeeze(0)
 
     def update_normalization(self, obs) -> None:
+        self.encoder.update_normalization(obs[self.obs_groups[0]])
         if self._proprio_normalization and len(self.obs_groups) > 1:
             rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
             self.proprio_normalizer.update(rest)

@@ -40,6 +40,10 @@ class Config:
     ``points``); "" for a plain RNN/MLP student."""
     point_features: tuple[int, ...] = (64, 128, 256)
     """Widths of the PointNet's shared per-point layers (``point_group`` only)."""
+    point_normalization: bool = True
+    """Standardise the points' coordinates per axis by running statistics before the PointNet
+    (``point_group`` only; stored in checkpoints). Raw coordinates of a few centimetres carry
+    almost no signal through its first layer (trial S5, docs/tasks/visual-dexterity.md)."""
     init_student: str = ""
     """Run folder of an rsl-distill run whose student (its ``latest.pt``) initialises this
     one: Visual Dexterity's stage 2 on rendered clouds fine-tuned from the stage-1 student on
@@ -131,7 +135,8 @@ def student_cfg(cfg: Config) -> dict:
         model.update(rnn_type=cfg.rnn_type, rnn_hidden_dim=cfg.rnn_hidden_dim, rnn_num_layers=1)
     if cfg.point_group:
         model.update(class_name="dexrl.learners.point_student:PointRNNModel",
-                     point_features=list(cfg.point_features))  # fmt: skip
+                     point_features=list(cfg.point_features),
+                     point_normalization=cfg.point_normalization)  # fmt: skip
     if cfg.action_noise_std > 0:
         noise = {"init_std": cfg.action_noise_std, "std_type": "scalar"}  # fixed: no gradient
         model["distribution_cfg"] = {"class_name": "GaussianDistribution", **noise}
