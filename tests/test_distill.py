@@ -210,3 +210,30 @@ def test_point_encoder_standardises_the_coordinates():
     raw = PointEncoder(4, 3, (8,), normalize=False)
     raw.update_normalization(flat)
     assert torch.equal(raw.xyz_normalizer(xyz), xyz)
+
+
+def test_per_source_pooling_pools_each_source_alone():
+    """'per-source' pooling: one max per source, concatenated; a point of one source never
+    changes another source's block; an absent source pools to 0. Bad names are refused."""
+    from dexrl.learners.point_student import PointEncoder
+
+    gen = torch.Generator().manual_seed(1)
+    xyz = torch.randn(2, 12, 3, generator=gen)
+    src = torch.tensor([0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]).repeat(2, 1)[..., None].float()
+    enc = PointEncoder(4, 3, (5,), pooling="per-source")
+    assert enc.out_dim == 15
+    flat = torch.cat((xyz, src), -1)
+    out = enc(flat.reshape(2, -1))
+    moved = flat.clone()
+    moved[:, 0, :3] += 10.0  # a hand point moves: only the hand's block may change
+    out2 = enc(moved.reshape(2, -1))
+    torch.testing.assert_close(out2[:, 5:], out[:, 5:])
+    feats = enc.mlp(torch.cat((xyz, torch.nn.functional.one_hot(src[..., 0].long(), 3)), -1))
+    torch.testing.assert_close(out[:, 5:10], feats[:, 4:8].amax(1))
+    no_goal = flat.clone()
+    no_goal[:, 8:, 3] = 1.0
+    assert torch.equal(enc(no_goal.reshape(2, -1))[:, 10:], torch.zeros(2, 5))
+    with pytest.raises(ValueError, match="per-source"):
+        PointEncoder(4, 3, (5,), pooling="mean")
+    with pytest.raises(ValueError, match="point_pooling"):
+        rsl_distill.Config(teacher="x", point_pooling="mean")

@@ -29,6 +29,8 @@ from rsl_rl.models import MLPModel, RNNModel
 from rsl_rl.modules import EmpiricalNormalization
 from torch import nn
 
+POOLINGS = ("max", "per-source")
+
 
 class PointEncoder(nn.Module):
     """PointNet: a shared MLP over the points (x, y, z, one-hot source), then a max pool.
@@ -39,18 +41,24 @@ class PointEncoder(nn.Module):
     the biases leave the first layer's outputs nearly the same at every point, so that the
     max pool carries almost no geometry, and Adam's steps of ~lr per weight take ~10⁴
     updates to scale them up (trial S5: a student without points reached the same loss as
-    one with them)."""
+    one with them).
+
+    ``pooling`` "max" pools all points together (PointNet); "per-source" pools the points of
+    each source separately and concatenates the maxima, so that the object's and the goal's
+    shapes do not compete with the hand's points for every feature's maximum."""
 
     def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...],
-                 normalize: bool = True) -> None:  # fmt: skip
+                 normalize: bool = True, pooling: str = "max") -> None:  # fmt: skip
         super().__init__()
-        self.point_dim, self.num_sources = point_dim, num_sources
+        if pooling not in POOLINGS:
+            raise ValueError(f"point pooling must be one of {POOLINGS}, got '{pooling}'")
+        self.point_dim, self.num_sources, self.pooling = point_dim, num_sources, pooling
         layers, d = [], 3 + num_sources
         for f in features:
             layers += [nn.Linear(d, f), nn.LayerNorm(f), nn.ReLU()]
             d = f
         self.mlp = nn.Sequential(*layers)
-        self.out_dim = d
+        self.out_dim = d * (num_sources if pooling == "per-source" else 1)
         # eps well below the coordinates' spread (rsl_rl's default 1e-2 m is a third of it)
         self.xyz_normalizer = EmpiricalNormalization(3, eps=1e-5) if normalize else nn.Identity()
 
@@ -63,7 +71,14 @@ class PointEncoder(nn.Module):
         xyz, src = self.split(flat)
         xyz = self.xyz_normalizer(xyz)
         onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
-        return self.mlp(torch.cat((xyz, onehot), -1)).amax(-2)
+        feats = self.mlp(torch.cat((xyz, onehot), -1))
+        if self.pooling == "max":
+            return feats.amax(-2)
+        # one max per source (hand, scene or object, goal), concatenated; 0 for an absent one
+        pooled = feats.unsqueeze(-3).masked_fill(~onehot.bool().transpose(-1, -2)[..., None],
+                                                 float("-inf")).amax(-2)  # fmt: skip
+        pooled = torch.where(torch.isfinite(pooled), pooled, torch.zeros_like(pooled))
+        return pooled.flatten(-2)
 
     def update_normalization(self, flat: torch.Tensor) -> None:
         """Running per-axis statistics of the coordinates of ``flat``'s points."""
@@ -78,9 +93,9 @@ class PointRNNModel(RNNModel):
                  activation="relu", obs_normalization=True, distribution_cfg=None,
                  rnn_type="gru", rnn_hidden_dim=256, rnn_num_layers=1, point_dim=4,
                  num_sources=3, point_features=(64, 128, 256),
-                 point_normalization=True) -> None:  # fmt: skip
+                 point_normalization=True, point_pooling="max") -> None:  # fmt: skip
         self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
-                           bool(point_normalization))  # fmt: skip
+                           bool(point_normalization), str(point_pooling))  # fmt: skip
         self._proprio_normalization = obs_normalization
         # the parent normalises the whole latent: here only the proprioception is normalised
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False,
@@ -91,14 +106,14 @@ class PointRNNModel(RNNModel):
         groups, _ = super()._get_obs_dim(obs, obs_groups, obs_set)
         if len(groups) < 1:
             raise ValueError("PointRNNModel needs the point group first in its obs groups")
-        point_dim, num_sources, features, normalize = self._point_cfg
+        point_dim, num_sources, features, normalize, pooling = self._point_cfg
         width = obs[groups[0]].shape[-1]
         if width % point_dim:
             raise ValueError(
                 f"point group '{groups[0]}' has {width} values, not a multiple of point_dim "
                 f"{point_dim}"
             )
-        self.encoder = PointEncoder(point_dim, num_sources, features, normalize)
+        self.encoder = PointEncoder(point_dim, num_sources, features, normalize, pooling)
         rest = sum(obs[g].shape[-1] for g in groups[1:])
         self.proprio_normalizer = (
             EmpiricalNormalization(rest) if self._proprio_normalization and rest else nn.Identity()

@@ -44,6 +44,9 @@ class Config:
     """Standardise the points' coordinates per axis by running statistics before the PointNet
     (``point_group`` only; stored in checkpoints). Raw coordinates of a few centimetres carry
     almost no signal through its first layer (trial S5, docs/tasks/visual-dexterity.md)."""
+    point_pooling: str = "max"
+    """How the PointNet pools its per-point features (``point_group`` only): "max" over all
+    points, or "per-source": one max per source (hand, object or scene, goal), concatenated."""
     init_student: str = ""
     """Run folder of an rsl-distill run whose student (its ``latest.pt``) initialises this
     one: Visual Dexterity's stage 2 on rendered clouds fine-tuned from the stage-1 student on
@@ -111,6 +114,11 @@ class Config:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.learning_rate < 1 or self.max_grad_norm < 0 or self.action_noise_std < 0:
             raise ValueError("learning_rate must be in (0, 1), max_grad_norm and noise >= 0")
+        from dexrl.learners.point_student import POOLINGS
+
+        if self.point_pooling not in POOLINGS:
+            raise ValueError(f"point_pooling must be one of {POOLINGS}, got "
+                             f"'{self.point_pooling}'")  # fmt: skip
         if self.teacher_action_clip < 0:
             raise ValueError(f"teacher_action_clip must be >= 0 (0: unclipped), got "
                              f"{self.teacher_action_clip}")  # fmt: skip
@@ -136,7 +144,8 @@ def student_cfg(cfg: Config) -> dict:
     if cfg.point_group:
         model.update(class_name="dexrl.learners.point_student:PointRNNModel",
                      point_features=list(cfg.point_features),
-                     point_normalization=cfg.point_normalization)  # fmt: skip
+                     point_normalization=cfg.point_normalization,
+                     point_pooling=cfg.point_pooling)  # fmt: skip
     if cfg.action_noise_std > 0:
         noise = {"init_std": cfg.action_noise_std, "std_type": "scalar"}  # fixed: no gradient
         model["distribution_cfg"] = {"class_name": "GaussianDistribution", **noise}
