@@ -228,7 +228,8 @@ def test_per_source_pooling_pools_each_source_alone():
     moved[:, 0, :3] += 10.0  # a hand point moves: only the hand's block may change
     out2 = enc(moved.reshape(2, -1))
     torch.testing.assert_close(out2[:, 5:], out[:, 5:])
-    feats = enc.mlp(torch.cat((xyz, torch.nn.functional.one_hot(src[..., 0].long(), 3)), -1))
+    onehot = torch.nn.functional.one_hot(src[..., 0].long(), 3)
+    feats = enc.mlp(torch.cat((enc.xyz_normalizer(xyz), onehot), -1))
     torch.testing.assert_close(out[:, 5:10], feats[:, 4:8].amax(1))
     no_goal = flat.clone()
     no_goal[:, 8:, 3] = 1.0

@@ -128,9 +128,13 @@ PRESETS: dict[str, Config] = {
     # the student as large as the paper's reorientation teacher (LSTM 1024 → FC 512), 4096
     # envs × 24 steps, one epoch with BPTT over the whole rollout (rsl_rl's distillation lr)
     "paper": Config(),
-    # a 2-core CPU: as many envs as rsl-ppo's cpu preset, a small LSTM
-    "cpu": Config(num_envs=256, num_steps_per_env=32, gradient_length=16, rnn_hidden_dim=128,
-                  hidden_dims=(256, 128), max_iterations=100000, save_interval=25),
+    # a 2-core CPU: a small recurrent student, 64 worlds × 32 steps in 8-step BPTT chunks (4
+    # gradient steps per 2,048 samples: 256 worlds in 16-step chunks gave 2 per 8,192, and its
+    # loss did not fall, trials S1 against S2), a PointNet 8× cheaper than the paper-sized
+    # one (69 env-steps/s here: docs/tasks/visual-dexterity.md §4)
+    "cpu": Config(num_envs=64, num_steps_per_env=32, gradient_length=8, rnn_hidden_dim=128,
+                  hidden_dims=(256, 128), point_features=(32, 64, 128), max_iterations=100000,
+                  save_interval=25),
 }  # fmt: skip
 
 
