@@ -336,6 +336,11 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     torch.testing.assert_close(goal - goal.mean(1, keepdim=True), obj - obj.mean(1, keepdim=True),
                                atol=1e-5, rtol=0)  # fmt: skip
     assert obs["student"].shape == (3, 27)
+    # the diagnostic group: the student's senses, then the object's pose and the target
+    sp = obs["student_pose"]
+    torch.testing.assert_close(sp[:, :27], obs["student"])
+    torch.testing.assert_close(sp[:, 27:30], st.obj_pos)
+    torch.testing.assert_close(sp[:, 30:34], st.obj_quat)
     e.close()
 
 

@@ -683,7 +683,9 @@ class VisualReorientTask(TargetCurriculum):
         (an alias, for distillation); with synthetic points also ``points`` ([N, P·4]: x, y, z
         in the base frame and the source, :mod:`dexrl.tasks.visual_points`) and ``student``
         (what the student senses besides the cloud: joint positions, joint targets, the last
-        action)."""
+        action) and ``student_pose`` (a diagnostic: ``student`` and the object's position and
+        orientation, the target's and their difference, what a perfect point encoder would
+        read from the cloud)."""
         rz, dev = self.cfg.randomization, self.device
         jp, op = st.joint_pos, st.obj_pos
         if self.randomized and rz.obs_noise > 0:
@@ -728,4 +730,8 @@ class VisualReorientTask(TargetCurriculum):
         if self.clouds is not None:
             out["points"] = pts.flatten(1)
             out["student"] = torch.cat((jn, tn, last), -1)
+            # a diagnostic: the student's senses plus what a perfect point encoder would
+            # read from its cloud (the object's pose, the target, their difference)
+            out["student_pose"] = torch.cat((out["student"], op, st.obj_quat, self.target_quat,
+                                             rel), -1)  # fmt: skip
         return out
