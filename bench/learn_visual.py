@@ -15,8 +15,9 @@ updates), then the throughput of the student's two observations (stage-1 synthet
 stage-2 rendered depth clouds) and of the student's network, acting and learning. The teacher
 counts as having learned where its success is above both baselines'. Given a student (an
 ``rsl-distill`` run), the same table holds its teacher's row too (``--teacher RUN``, default the
-teacher its config names), evaluated in its own env on the same seeds and objects, and the
-student's share of its teacher's success.
+teacher its config names), evaluated in its own env with the same seeds and object split (each
+world draws its next object when its episode ends, so the two see a similar mix, not the very
+same episodes), and the student's share of its teacher's success.
 """
 
 from __future__ import annotations
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench: the student's teacher '{teacher}' is not here; --teacher RUN adds it")
         teacher = None
     sources = [(run, pol, pol) for pol in POLICIES]
-    if teacher:  # the teacher in its own env (privileged state), on the same seeds and objects
+    if teacher:  # the teacher in its own env (privileged state), same seeds and object split
         sources.insert(1, (Path(teacher), "trained", "teacher"))
     table = []
     for objects in ("train", "held-out"):
