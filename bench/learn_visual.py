@@ -68,16 +68,21 @@ def student_throughput(worlds: int = 256, steps: int = 16) -> list[tuple]:
     """Samples per second of the point-cloud student's network, one thread: acting (a forward
     pass without gradients for ``worlds`` worlds, as in a DAgger rollout) and learning (a
     truncated-BPTT chunk of ``steps`` steps × ``worlds`` worlds, step by step with gradients,
-    then the backward pass, as rsl_rl's ``Distillation.update`` does), for the ``cpu``
-    preset's PointNet (64, 128, 256) on 128 points per source and a smaller one. The
-    per-point MLP runs on every point of every sample, so its cost grows with both."""
+    then the backward pass, as rsl_rl's ``Distillation.update`` does), for a GRU student (128
+    units) with the paper-sized PointNet (64, 128, 256; the task's default 128 points per
+    source) and with the ``cpu`` preset's (32, 64, 128; 64 points per source, as the
+    documented CPU commands set). The per-point MLP runs on every point of every sample, so
+    its cost grows with both."""
     from tensordict import TensorDict
 
     from dexrl.learners.point_student import PointRNNModel
 
     torch.set_num_threads(1)
     rows = []
-    for features, per_source in (((64, 128, 256), 128), ((32, 64, 128), 64)):
+    from dexrl.learners.rsl_distill import PRESETS
+
+    sizes = ((PRESETS["paper"].point_features, 128), (PRESETS["cpu"].point_features, 64))
+    for features, per_source in sizes:
         points = 3 * per_source  # hand, object, goal
         pts = torch.rand(worlds, points, 4)
         pts[..., 3] = torch.randint(0, 3, (worlds, points)).float()
