@@ -238,3 +238,40 @@ def test_per_source_pooling_pools_each_source_alone():
         PointEncoder(4, 3, (5,), pooling="mean")
     with pytest.raises(ValueError, match="point_pooling"):
         rsl_distill.Config(teacher="x", point_pooling="mean")
+
+
+def test_centred_sources_make_shape_features_independent_of_position():
+    """centre_sources: each source is taken about its own centroid, so that moving a source
+    rigidly changes only its centroid entries; the appended statistics are each source's
+    centroid (5 cm units) and covariance ((2 cm)² units), in the state dict's normaliser."""
+    from dexrl.learners.point_student import PointEncoder
+
+    gen = torch.Generator().manual_seed(2)
+    xyz = 0.02 * torch.randn(3, 12, 3, generator=gen)
+    src = torch.tensor([0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]).repeat(3, 1)[..., None].float()
+    flat = torch.cat((xyz, src), -1)
+    for pooling, width in (("max", 6), ("per-source", 18)):
+        enc = PointEncoder(4, 3, (6,), pooling=pooling, centre_sources=True)
+        assert enc.out_dim == width + 27
+        enc.update_normalization(flat.reshape(3, -1))
+        enc.eval()
+        out = enc(flat.reshape(3, -1))
+        moved = flat.clone()
+        moved[:, 4:8, :3] += torch.tensor([0.03, -0.01, 0.02])  # the object, moved rigidly
+        out2 = enc(moved.reshape(3, -1))
+        torch.testing.assert_close(out2[:, :width], out[:, :width])  # the shape features
+        stats = enc.stats_normalizer
+        raw = out2[:, width:] * (stats._std + stats.eps) + stats._mean  # un-normalised
+        raw0 = out[:, width:] * (stats._std + stats.eps) + stats._mean
+        delta = (raw - raw0).view(3, 3, 9)
+        torch.testing.assert_close(delta[:, 1, :3], torch.tensor([0.03, -0.01, 0.02]).expand(3, 3)
+                                   / 0.05, atol=1e-4, rtol=0)  # fmt: skip
+        assert delta[:, :, 3:].abs().max() < 1e-3 and delta[:, [0, 2]].abs().max() < 1e-4
+    # the covariance entries are the source's second moments about its centroid
+    obj = xyz[0, 4:8]
+    c = obj - obj.mean(0)
+    cov = c.T @ c / 4
+    raw0 = raw0.view(3, 3, 9)[0, 1, 3:]
+    torch.testing.assert_close(raw0, cov[tuple(torch.triu_indices(3, 3))] / 0.02**2,
+                               atol=1e-3, rtol=0)  # fmt: skip
+    assert {"stats_normalizer._mean", "stats_normalizer._std"} <= set(enc.state_dict())

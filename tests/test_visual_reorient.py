@@ -475,3 +475,73 @@ def test_student_done_head_is_labelled_with_the_orientation_error(tmp_path):
     err = quat_angle(st.obj_quat, env.task.target_quat)
     torch.testing.assert_close(obs["aux"][:, 0], 0.4 - err)
     env.close()
+
+
+def test_pose_label_is_the_position_and_the_rotation_against_the_goal():
+    from dexrl.tasks.visual_reorient import POSE_LABEL_SCALE, pose_label
+
+    pos = torch.tensor([[0.01, -0.02, 0.03], [0.0, 0.0, 0.05]])
+    s = math.sqrt(0.5)
+    rel = torch.tensor([[1.0, 0.0, 0.0, 0.0], [s, 0.0, 0.0, s]])  # identity; 90° about z
+    lab = pose_label(pos, rel)
+    torch.testing.assert_close(lab[:, :3], pos / POSE_LABEL_SCALE)
+    torch.testing.assert_close(lab[0, 3:], torch.tensor([1.0, 0, 0, 0, 1, 0]))
+    # 90° about z: x → y, y → −x
+    torch.testing.assert_close(lab[1, 3:], torch.tensor([0.0, 1, 0, -1, 0, 0]), atol=1e-6, rtol=0)
+    # the sign of the quaternion does not change the label (unlike the quaternion itself)
+    torch.testing.assert_close(pose_label(pos, -rel), lab)
+
+
+def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
+    """pose_weight > 0: a head on the point feature regresses the env's pose_label; its MSE
+    joins the update's loss with that weight, its gradient reaches the point network, and the
+    logged behaviour loss stays behaviour cloning alone."""
+    import csv
+
+    from dexrl.cli import main
+    from dexrl.learners import rsl_distill, rsl_ppo
+    from dexrl.runs.lifecycle import Run
+
+    common = ["--run-dir", str(tmp_path), "--quiet", "--threads", "1", "--iterations", "2",
+              "--set", "max_episode_steps=8"]  # fmt: skip
+    assert main(["train", "visual-reorient", "--name", "teacher", *common,
+                 "--set", "num_mini_batches=1", "--set", "num_envs=2",
+                 "--set", "num_steps_per_env=4", "--set", "rnn_type=none",
+                 "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
+                 "--set", "num_learning_epochs=1"]) == 0  # fmt: skip
+    teacher = tmp_path / "visual-reorient" / "teacher"
+    assert main(["train", "visual-reorient", "--name", "student", *common, "--learner",
+                 "rsl-distill", "--set", f"teacher={teacher}", "--set", "obs=synthetic-points",
+                 "--set", "point_group=points", "--set", "student_obs_group=student",
+                 "--set", "pose_weight=2.0", "--set", "rnn_type=gru",
+                 "--set", "rnn_hidden_dim=8", "--set", "hidden_dims=(8,)",
+                 "--set", "point_features=(8,)", "--set", "points_hand=8",
+                 "--set", "points_object=8", "--set", "num_envs=2",
+                 "--set", "num_steps_per_env=4", "--set", "gradient_length=2"]) == 0  # fmt: skip
+    sdir = tmp_path / "visual-reorient" / "student"
+    rows = list(csv.DictReader(open(sdir / "metrics.csv")))
+    assert all(float(r["loss_pose"]) > 0 and float(r["loss_behavior"]) > 0 for r in rows)
+    run = Run.open(sdir)
+    env = rsl_ppo.make_env(run, 2, 0, threads=1)
+    alg = rsl_distill.make_distill(env, run.cfg.learner, Run.open(teacher).cfg.learner)
+    rsl_distill.attach_pose_loss(alg, run.cfg.learner)
+    obs = env.get_observations()
+    assert obs["pose_label"].shape == (2, 9)
+    student = alg.student
+    actions, labels = student(obs), alg.teacher(obs)
+    feat = student.encoder(obs["points"])
+    want = (torch.nn.functional.mse_loss(actions, labels)
+            + 2.0 * torch.nn.functional.mse_loss(student.pose_head(feat), obs["pose_label"]))  # fmt: skip
+    loss = alg.loss_fn(actions, labels)
+    torch.testing.assert_close(loss, want)
+    loss.backward()
+    assert student.pose_head[0].weight.grad.abs().sum() > 0
+    assert student.encoder.mlp[0].weight.grad.abs().sum() > 0
+    assert alg.loss_fn.take()["pose"] > 0
+    # the trained student loads for evaluation, its pose head with it
+    model = rsl_distill.load_actor(run, env)
+    assert hasattr(model, "pose_head")
+    env.close()
+    # a pose head needs a point network
+    with pytest.raises(ValueError, match="pose_weight"):
+        rsl_distill.Config(pose_weight=1.0)

@@ -9,6 +9,13 @@ torch. The class plugs into rsl_rl's model interface (``class_name`` resolves
 it by DAgger with truncated BPTT, and rsl_rl's RNN and MLP do the rest: no loop is written
 here.
 
+With ``pose_label_group`` the point feature also feeds an auxiliary pose head, a small MLP
+regressing a privileged label of the object's pose against the goal's (the env's
+``pose_label`` group) that the loss adds to behaviour cloning (rsl-distill ``pose_weight``):
+the point network is told directly what to read from the cloud, where behaviour cloning
+alone left it on a plateau (docs/tasks/visual-dexterity.md, trials S6 and S8). The head
+does not act: at deployment its output is unused.
+
 ``obs_groups[obs_set]`` must list the point group first (a flat [.., P·C] tensor of P points
 with C values each: x, y, z and a source id, :mod:`dexrl.tasks.visual_points`), then the
 other groups (proprioception), which are normalised as rsl_rl does. The latent fed to the RNN
@@ -45,45 +52,86 @@ class PointEncoder(nn.Module):
 
     ``pooling`` "max" pools all points together (PointNet); "per-source" pools the points of
     each source separately and concatenates the maxima, so that the object's and the goal's
-    shapes do not compete with the hand's points for every feature's maximum."""
+    shapes do not compete with the hand's points for every feature's maximum.
+
+    With ``centre_sources`` each source's points are taken about their own centroid before
+    the MLP, and each source's centroid and second moments (the 6 entries of its covariance)
+    are appended to the pooled feature, standardised by running statistics. The shape
+    features then no longer depend on where the object is, so that the object's and the
+    goal's clouds, the same shape in two orientations, give directly comparable features;
+    the moments' principal axes turn with the object (a hand-made cue that a max pool does
+    not compute: a plain PointNet read the object's position from its cloud and not its
+    rotation against the goal, ``bench/probe_point_pose.py``)."""
 
     def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...],
-                 normalize: bool = True, pooling: str = "max") -> None:  # fmt: skip
+                 normalize: bool = True, pooling: str = "max",
+                 centre_sources: bool = False) -> None:  # fmt: skip
         super().__init__()
         if pooling not in POOLINGS:
             raise ValueError(f"point pooling must be one of {POOLINGS}, got '{pooling}'")
         self.point_dim, self.num_sources, self.pooling = point_dim, num_sources, pooling
+        self.centre_sources = bool(centre_sources)
         layers, d = [], 3 + num_sources
         for f in features:
             layers += [nn.Linear(d, f), nn.LayerNorm(f), nn.ReLU()]
             d = f
         self.mlp = nn.Sequential(*layers)
-        self.out_dim = d * (num_sources if pooling == "per-source" else 1)
+        stats = 9 * num_sources if self.centre_sources else 0
+        self.out_dim = d * (num_sources if pooling == "per-source" else 1) + stats
         # eps well below the coordinates' spread (rsl_rl's default 1e-2 m is a third of it)
         self.xyz_normalizer = EmpiricalNormalization(3, eps=1e-5) if normalize else nn.Identity()
+        if self.centre_sources:
+            # the statistics arrive in units of the workspace (:meth:`_centred`), so that the
+            # default eps does not dwarf a spread that training has barely sampled
+            self.stats_normalizer = EmpiricalNormalization(stats)
 
     def split(self, flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """[.., P·point_dim] → the points' xyz [.., P, 3] and their source ids [.., P]."""
         pts = flat.reshape(*flat.shape[:-1], -1, self.point_dim)
         return pts[..., :3], pts[..., 3].round().long().clamp(0, self.num_sources - 1)
 
+    def _centred(self, xyz: torch.Tensor, onehot: torch.Tensor):
+        """Each point about its source's centroid [.., P, 3], and the sources' centroids (in
+        units of 5 cm) and covariances (6 entries, in units of (2 cm)²) [.., 9·S] (0 for an
+        absent source)."""
+        count = onehot.sum(-2).clamp(min=1.0)[..., None]  # [.., S, 1]
+        centroid = onehot.transpose(-1, -2) @ xyz / count  # [.., S, 3]
+        centred = xyz - onehot @ centroid
+        outer = centred[..., :, None] * centred[..., None, :]  # [.., P, 3, 3]
+        cov = torch.einsum("...ps,...pij->...sij", onehot, outer) / count[..., None]
+        iu = torch.triu_indices(3, 3)
+        stats = torch.cat((centroid / 0.05, cov[..., iu[0], iu[1]] / 0.02**2), -1)  # [.., S, 9]
+        return centred, stats.flatten(-2)
+
     def forward(self, flat: torch.Tensor) -> torch.Tensor:
         xyz, src = self.split(flat)
-        xyz = self.xyz_normalizer(xyz)
         onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
-        feats = self.mlp(torch.cat((xyz, onehot), -1))
+        if self.centre_sources:
+            xyz, stats = self._centred(xyz, onehot)
+        feats = self.mlp(torch.cat((self.xyz_normalizer(xyz), onehot), -1))
         if self.pooling == "max":
-            return feats.amax(-2)
-        # one max per source (hand, scene or object, goal), concatenated; 0 for an absent one
-        pooled = feats.unsqueeze(-3).masked_fill(~onehot.bool().transpose(-1, -2)[..., None],
-                                                 float("-inf")).amax(-2)  # fmt: skip
-        pooled = torch.where(torch.isfinite(pooled), pooled, torch.zeros_like(pooled))
-        return pooled.flatten(-2)
+            pooled = feats.amax(-2)
+        else:
+            # one max per source (hand, scene or object, goal), concatenated; the features
+            # are ≥ 0 (ReLU), so a source without points pools to 0
+            out = feats.new_zeros(*feats.shape[:-2], self.num_sources, feats.shape[-1])
+            idx = src[..., None].expand_as(feats)
+            pooled = out.scatter_reduce(-2, idx, feats, reduce="amax").flatten(-2)
+        if self.centre_sources:
+            pooled = torch.cat((pooled, self.stats_normalizer(stats)), -1)
+        return pooled
 
     def update_normalization(self, flat: torch.Tensor) -> None:
-        """Running per-axis statistics of the coordinates of ``flat``'s points."""
+        """Running per-axis statistics of the coordinates of ``flat``'s points (about their
+        source's centroid with ``centre_sources``, which also updates the statistics of the
+        sources' centroids and moments)."""
+        xyz, src = self.split(flat)
+        if self.centre_sources:
+            onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
+            xyz, stats = self._centred(xyz, onehot)
+            self.stats_normalizer.update(stats.reshape(-1, stats.shape[-1]))
         if isinstance(self.xyz_normalizer, EmpiricalNormalization):
-            self.xyz_normalizer.update(self.split(flat)[0].reshape(-1, 3))
+            self.xyz_normalizer.update(xyz.reshape(-1, 3))
 
 
 class PointRNNModel(RNNModel):
@@ -93,9 +141,13 @@ class PointRNNModel(RNNModel):
                  activation="relu", obs_normalization=True, distribution_cfg=None,
                  rnn_type="gru", rnn_hidden_dim=256, rnn_num_layers=1, point_dim=4,
                  num_sources=3, point_features=(64, 128, 256),
-                 point_normalization=True, point_pooling="max") -> None:  # fmt: skip
+                 point_normalization=True, point_pooling="max", point_centre_sources=False,
+                 pose_label_group="") -> None:  # fmt: skip
         self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
-                           bool(point_normalization), str(point_pooling))  # fmt: skip
+                           bool(point_normalization), str(point_pooling),
+                           bool(point_centre_sources))  # fmt: skip
+        self.pose_label_group = str(pose_label_group)
+        self._pose_io: tuple[torch.Tensor, torch.Tensor] | None = None
         self._proprio_normalization = obs_normalization
         # the parent normalises the whole latent: here only the proprioception is normalised
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False,
@@ -106,14 +158,20 @@ class PointRNNModel(RNNModel):
         groups, _ = super()._get_obs_dim(obs, obs_groups, obs_set)
         if len(groups) < 1:
             raise ValueError("PointRNNModel needs the point group first in its obs groups")
-        point_dim, num_sources, features, normalize, pooling = self._point_cfg
+        point_dim, num_sources, features, normalize, pooling, centre = self._point_cfg
         width = obs[groups[0]].shape[-1]
         if width % point_dim:
             raise ValueError(
                 f"point group '{groups[0]}' has {width} values, not a multiple of point_dim "
                 f"{point_dim}"
             )
-        self.encoder = PointEncoder(point_dim, num_sources, features, normalize, pooling)
+        self.encoder = PointEncoder(point_dim, num_sources, features, normalize, pooling, centre)
+        if self.pose_label_group:
+            if self.pose_label_group not in obs.keys():
+                raise ValueError(f"the pose head's label group '{self.pose_label_group}' is not "
+                                 f"among the env's observation groups {list(obs.keys())}")  # fmt: skip
+            d, k = self.encoder.out_dim, obs[self.pose_label_group].shape[-1]
+            self.pose_head = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, k))
         rest = sum(obs[g].shape[-1] for g in groups[1:])
         self.proprio_normalizer = (
             EmpiricalNormalization(rest) if self._proprio_normalization and rest else nn.Identity()
@@ -122,10 +180,19 @@ class PointRNNModel(RNNModel):
 
     def _features(self, obs) -> torch.Tensor:
         feat = self.encoder(obs[self.obs_groups[0]])
+        if self.pose_label_group and torch.is_grad_enabled():
+            # kept for pose_loss: the prediction of the forward pass being trained, its label
+            self._pose_io = (self.pose_head(feat), obs[self.pose_label_group].to(feat.dtype))
         if len(self.obs_groups) == 1:
             return feat
         rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
         return torch.cat((feat, self.proprio_normalizer(rest)), -1)
+
+    def pose_loss(self) -> torch.Tensor | None:
+        """MSE of the pose head against its label on the last forward pass run with
+        gradients (``None`` without a pose head, or before such a pass); consumed."""
+        io, self._pose_io = self._pose_io, None
+        return None if io is None else nn.functional.mse_loss(*io)
 
     def get_latent(self, obs, masks=None, hidden_state=None) -> torch.Tensor:
         return self.rnn(self._features(obs), masks, hidden_state).squeeze(0)

@@ -47,6 +47,18 @@ class Config:
     point_pooling: str = "max"
     """How the PointNet pools its per-point features (``point_group`` only): "max" over all
     points, or "per-source": one max per source (hand, object or scene, goal), concatenated."""
+    point_centre_sources: bool = False
+    """Each source's points about their own centroid before the PointNet, and the sources'
+    centroids and second moments appended to its feature (``point_group`` only;
+    :class:`~dexrl.learners.point_student.PointEncoder`)."""
+    pose_weight: float = 0.0
+    """Weight of an auxiliary loss on the point student: a head on the point feature regresses
+    the env's privileged ``pose_label`` group (the object's position and its orientation
+    against the goal's), added to behaviour cloning (``point_group`` only; 0: no head). It
+    tells the point network what to read from the cloud (trials S6 against S8,
+    docs/tasks/visual-dexterity.md)."""
+    pose_label_group: str = "pose_label"
+    """Env observation group that labels the pose head (``pose_weight`` > 0)."""
     init_student: str = ""
     """Run folder of an rsl-distill run whose student (its ``latest.pt``) initialises this
     one: Visual Dexterity's stage 2 on rendered clouds fine-tuned from the stage-1 student on
@@ -119,6 +131,9 @@ class Config:
         if self.point_pooling not in POOLINGS:
             raise ValueError(f"point_pooling must be one of {POOLINGS}, got "
                              f"'{self.point_pooling}'")  # fmt: skip
+        if self.pose_weight < 0 or (self.pose_weight > 0 and not self.point_group):
+            raise ValueError(f"pose_weight must be >= 0, and > 0 only with a point_group "
+                             f"(got {self.pose_weight}, point_group '{self.point_group}')")  # fmt: skip
         if self.teacher_action_clip < 0:
             raise ValueError(f"teacher_action_clip must be >= 0 (0: unclipped), got "
                              f"{self.teacher_action_clip}")  # fmt: skip
@@ -149,7 +164,10 @@ def student_cfg(cfg: Config) -> dict:
         model.update(class_name="dexrl.learners.point_student:PointRNNModel",
                      point_features=list(cfg.point_features),
                      point_normalization=cfg.point_normalization,
-                     point_pooling=cfg.point_pooling)  # fmt: skip
+                     point_pooling=cfg.point_pooling,
+                     point_centre_sources=cfg.point_centre_sources)  # fmt: skip
+        if cfg.pose_weight > 0:
+            model["pose_label_group"] = cfg.pose_label_group
     if cfg.action_noise_std > 0:
         noise = {"init_std": cfg.action_noise_std, "std_type": "scalar"}  # fixed: no gradient
         model["distribution_cfg"] = {"class_name": "GaussianDistribution", **noise}
@@ -298,15 +316,54 @@ def load_actor(run, env, checkpoint: str | None = None):
 
 
 # ---------------------------------------------------------------------------------- train
+class PoseLoss:
+    """Behaviour cloning plus ``weight`` × the student's pose-head loss, as one loss function.
+
+    rsl_rl's ``Distillation.update`` computes ``loss_fn(student(obs), teacher_actions)`` right
+    after each student forward pass and offers no other hook; this wraps ``loss_fn`` so that
+    the student's pose loss of that same pass (:meth:`PointRNNModel.pose_loss`) joins it,
+    rather than copying rsl_rl's update here. It keeps the two terms' sums apart, so that the
+    logged ``behavior`` loss stays behaviour cloning alone."""
+
+    def __init__(self, bc, student, weight: float) -> None:
+        self.bc, self.student, self.weight = bc, student, float(weight)
+        self.sums, self.count = [0.0, 0.0], 0
+
+    def __call__(self, actions, labels):
+        bc, pose = self.bc(actions, labels), self.student.pose_loss()
+        self.sums[0] += float(bc.detach())
+        self.count += 1
+        if pose is None:
+            return bc
+        self.sums[1] += float(pose.detach())
+        return bc + self.weight * pose
+
+    def take(self) -> dict[str, float]:
+        """The mean of each term since the last call."""
+        n = max(self.count, 1)
+        out = {"behavior": self.sums[0] / n, "pose": self.sums[1] / n}
+        self.sums, self.count = [0.0, 0.0], 0
+        return out
+
+
+def attach_pose_loss(alg: Distillation, cfg: Config) -> None:
+    """With ``pose_weight`` > 0, the pose head's loss joins the update's (:class:`PoseLoss`)."""
+    if cfg.pose_weight > 0:
+        alg.loss_fn = PoseLoss(alg.loss_fn, alg.student, cfg.pose_weight)
+
+
 def update(alg: Distillation) -> dict[str, float]:
     """``alg.update()`` (behaviour cloning on the rollout), the teacher's memory kept.
 
     rsl_rl's update resets the teacher's hidden state to the one it stored at the previous
     update (``None``: it never runs the teacher there), so a recurrent teacher would forget
-    every ``num_steps_per_env`` steps; its PPO rollouts kept one memory per episode."""
+    every ``num_steps_per_env`` steps; its PPO rollouts kept one memory per episode. With a
+    pose head the losses are behaviour cloning and the pose head's, apart."""
     memory = alg.teacher.get_hidden_state()
     losses = alg.update()
     alg.teacher.reset(hidden_state=memory)
+    if isinstance(alg.loss_fn, PoseLoss):
+        losses = alg.loss_fn.take()
     return losses
 
 
@@ -321,6 +378,7 @@ def train(run, args) -> int:
     def build(env, device, multi_gpu):
         alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
         teacher_it = load_teacher(alg, teacher)
+        attach_pose_loss(alg, cfg)
         if cfg.init_student:  # a resumed run's checkpoint overrides this afterwards
             load_student(alg, cfg.init_student)
         return rsl_loop.Algorithm(

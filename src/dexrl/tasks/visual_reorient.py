@@ -236,6 +236,22 @@ PRESETS: dict[str, VisualReorientConfig] = {
 }
 
 
+POSE_LABEL_SCALE = 0.05
+"""Metres per unit of the object's position in :func:`pose_label`."""
+
+
+def pose_label(obj_pos: torch.Tensor, rel_quat: torch.Tensor) -> torch.Tensor:
+    """[N, 9]: the object's position (world, in units of 5 cm) and the first two columns of
+    the rotation matrix of its orientation relative to the target's (the 6-D representation
+    of Zhou et al., 2019, continuous over SO(3), unlike a quaternion's sign). Both are what a
+    point network can read from the object's cloud against the goal's, whatever the shape's
+    own frame: the label of a student's auxiliary pose head."""
+    ex = torch.tensor([1.0, 0.0, 0.0], device=rel_quat.device).expand(len(rel_quat), 3)
+    ey = torch.tensor([0.0, 1.0, 0.0], device=rel_quat.device).expand(len(rel_quat), 3)
+    cols = (quat_rotate(rel_quat, ex), quat_rotate(rel_quat, ey))
+    return torch.cat((obj_pos / POSE_LABEL_SCALE, *cols), -1)
+
+
 @dataclass
 class VisualState:
     joint_pos: torch.Tensor
@@ -683,9 +699,10 @@ class VisualReorientTask(TargetCurriculum):
         (an alias, for distillation); with synthetic points also ``points`` ([N, P·4]: x, y, z
         in the base frame and the source, :mod:`dexrl.tasks.visual_points`) and ``student``
         (what the student senses besides the cloud: joint positions, joint targets, the last
-        action) and ``student_pose`` (a diagnostic: ``student`` and the object's position and
+        action), ``student_pose`` (a diagnostic: ``student`` and the object's position and
         orientation, the target's and their difference, what a perfect point encoder would
-        read from the cloud)."""
+        read from the cloud) and ``pose_label`` (privileged, :func:`pose_label`: the label of
+        a point student's auxiliary pose head)."""
         rz, dev = self.cfg.randomization, self.device
         jp, op = st.joint_pos, st.obj_pos
         if self.randomized and rz.obs_noise > 0:
@@ -734,4 +751,7 @@ class VisualReorientTask(TargetCurriculum):
             # read from its cloud (the object's pose, the target, their difference)
             out["student_pose"] = torch.cat((out["student"], op, st.obj_quat, self.target_quat,
                                              rel), -1)  # fmt: skip
+            # the label of a point student's pose head (rsl-distill ``pose_label``): what the
+            # cloud shows of the object's pose against the goal's, each entry of order 1
+            out["pose_label"] = pose_label(op, rel)
         return out

@@ -1,0 +1,173 @@
+"""Can the student's point network read the object's pose from its cloud? An offline probe.
+
+    python bench/probe_point_pose.py [--teacher RUN] [--variants max max+centre ...]
+                                     [--features 32,64,128 64,128,256] [--epochs 30]
+
+Visual Dexterity's point students stopped where a student without points stops (trials S5,
+S6 of docs/tasks/visual-dexterity.md), while the same student given the object's pose learned
+4× further (S8). This separates the point network from DAgger: it collects stage-1 synthetic
+clouds of ``visual-reorient`` (the hand, the object and the goal, 64 points each) with each
+frame's privileged ``pose_label`` (the object's position and its rotation against the goal,
+:func:`dexrl.tasks.visual_reorient.pose_label`), under the teacher's actions (``--teacher``,
+an rsl-ppo run of visual-reorient) or uniform random ones, then fits the student's
+``PointEncoder`` and its pose head (:mod:`dexrl.learners.point_student`) to that label by
+supervised regression, for each variant (pooling, and whether each source is taken about
+its centroid with its moments appended) and width given. Worlds are split 80/20, so that the
+held-out frames come from other episodes. It prints, per epoch, the mean squared error of the
+position and of the rotation entries on the held-out frames against their variance (the
+error of predicting the mean): a fraction of 1 reads nothing from the cloud, 0 reads it all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from torch import nn
+
+VARIANTS = ("max", "per-source", "max+centre", "per-source+centre")
+
+
+def collect(teacher: str, envs: int, steps: int, every: int, seed: int):
+    """[T, N, P·4] clouds and [T, N, 9] labels, a frame every ``every`` control steps."""
+    from dexrl import registry
+
+    overrides = {"obs": "synthetic-points", "points_hand": 64, "points_object": 64}
+    actor = None
+    if teacher:
+        from dataclasses import replace
+
+        from dexrl.learners import rsl_ppo
+        from dexrl.runs.lifecycle import Run
+
+        run = Run.open(teacher)
+        env = rsl_ppo.make_env(run, envs, seed, threads=1,
+                               task_cfg=replace(run.cfg.task, **overrides))  # fmt: skip
+        actor = rsl_ppo.load_actor(run, env)
+        obs, step = env.get_observations(), env.step
+    else:
+        env = registry.make_env("visual-reorient", envs, "three-finger", seed=seed, nthread=1,
+                                preset_name="cpu", **overrides)  # fmt: skip
+        obs, step = env.get_observations(), env.step
+    gen = torch.Generator().manual_seed(seed)
+    clouds, labels = [], []
+    with torch.inference_mode():
+        for t in range(steps):
+            if actor is not None:
+                a = actor(obs).clamp(-1, 1)
+            else:
+                a = torch.rand((envs, env.num_actions), generator=gen) * 2 - 1
+            out = step(a)
+            obs = out[0]
+            if t % every == 0:
+                clouds.append(obs["points"].clone())
+                labels.append(obs["pose_label"].clone())
+    env.close()
+    return torch.stack(clouds), torch.stack(labels)
+
+
+def fit(clouds, labels, features, variant, epochs, batch, lr, seed, held_out):
+    """The encoder + pose head fitted on the first worlds, scored on the last ``held_out``."""
+    from dexrl.learners.point_student import PointEncoder
+
+    torch.manual_seed(seed)
+    n = clouds.shape[1]
+    cut = n - held_out
+    xtr, ytr = clouds[:, :cut].flatten(0, 1), labels[:, :cut].flatten(0, 1)
+    xte, yte = clouds[:, cut:].flatten(0, 1), labels[:, cut:].flatten(0, 1)
+    pooling, _, centre = variant.partition("+")
+    enc = PointEncoder(4, 3, features, True, pooling, centre_sources=centre == "centre")
+    enc.update_normalization(xtr)  # the running statistics, as the student's
+    enc.eval()  # the statistics stay those of the training frames
+    d = enc.out_dim
+    head = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, yte.shape[-1]))
+    opt = torch.optim.Adam([*enc.parameters(), *head.parameters()], lr=lr)
+    var = yte.var(0)
+    parts = {"position": slice(0, 3), "rotation": slice(3, 9)}
+    print(f"  {len(xtr)} training frames, {len(xte)} held-out; label variance: position "
+          f"{var[:3].mean():.3f}, rotation {var[3:].mean():.3f}")  # fmt: skip
+    t0 = time.time()
+    for ep in range(1, epochs + 1):
+        enc.train()
+        perm = torch.randperm(len(xtr))
+        for i in range(0, len(xtr), batch):
+            idx = perm[i : i + batch]
+            loss = nn.functional.mse_loss(head(enc(xtr[idx])), ytr[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        if ep % max(1, epochs // 6) and ep != epochs:
+            continue
+        enc.eval()
+        with torch.no_grad():
+            err = (head(enc(xte)) - yte).square().mean(0)
+            sub = torch.randperm(len(xtr))[: len(xte)]
+            err_tr = (head(enc(xtr[sub])) - ytr[sub]).square().mean(0)
+        frac = {k: float(err[s].mean() / var[s].mean()) for k, s in parts.items()}
+        fit_tr = {k: float(err_tr[s].mean() / var[s].mean()) for k, s in parts.items()}
+        print(f"  epoch {ep:>3}: MSE / variance, held-out (training frames): position "
+              f"{frac['position']:.2f} ({fit_tr['position']:.2f}), rotation "
+              f"{frac['rotation']:.2f} ({fit_tr['rotation']:.2f}) ({time.time() - t0:.0f} s)",
+              flush=True)  # fmt: skip
+    return frac
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--teacher", default="", help="rsl-ppo run of visual-reorient that acts")
+    p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--steps", type=int, default=600, help="control steps collected")
+    p.add_argument("--every", type=int, default=3, help="keep a frame every N steps")
+    p.add_argument("--held-out", type=int, default=0, help="held-out worlds (default N/5)")
+    p.add_argument(
+        "--variants",
+        nargs="+",
+        default=list(VARIANTS),
+        choices=VARIANTS,
+        help="pooling, +centre: each source about its centroid, with its moments",
+    )
+    p.add_argument(
+        "--features",
+        nargs="+",
+        default=["32,64,128"],
+        help="PointNet widths, comma-separated, one set per network",
+    )
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args(argv)
+    for name in ("envs", "steps", "every", "epochs", "batch"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name} must be >= 1, got {getattr(a, name)}")
+    try:
+        widths = [tuple(int(w) for w in f.split(",")) for f in a.features]
+    except ValueError:
+        p.error(f"--features must be comma-separated integers, got {a.features}")
+    torch.set_num_threads(a.threads)
+    held = a.held_out or max(1, a.envs // 5)
+    if not 0 < held < a.envs:
+        p.error(f"--held-out must be in [1, {a.envs - 1}], got {held}")
+    t = time.time()
+    clouds, labels = collect(a.teacher, a.envs, a.steps, a.every, a.seed)
+    who = f"teacher {a.teacher}" if a.teacher else "uniform random actions"
+    print(f"collected {clouds.shape[0]}×{clouds.shape[1]} frames under {who} in "
+          f"{time.time() - t:.0f} s")  # fmt: skip
+    rows = []
+    for w in widths:
+        for v in a.variants:
+            print(f"PointNet {w}, {v}:")
+            rows.append((w, v, fit(clouds, labels, w, v, a.epochs, a.batch, a.lr, a.seed,
+                                   held)))  # fmt: skip
+    print("\nheld-out MSE / label variance (1: reads nothing from the cloud, 0: all of it)")
+    print(f"{'widths':<16} {'variant':<18} {'position':>9} {'rotation':>9}")
+    for w, v, f in rows:
+        print(f"{','.join(map(str, w)):<16} {v:<18} {f['position']:>9.2f} "
+              f"{f['rotation']:>9.2f}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
