@@ -26,7 +26,7 @@ import time
 import torch
 from torch import nn
 
-VARIANTS = ("max", "per-source", "max+centre", "per-source+centre")
+VARIANTS = ("max", "per-source", "max+centre", "per-source+centre", "max+centre+goalrot")
 
 
 def collect(teacher: str, envs: int, steps: int, every: int, seed: int):
@@ -76,8 +76,9 @@ def fit(clouds, labels, features, variant, epochs, batch, lr, seed, held_out):
     cut = n - held_out
     xtr, ytr = clouds[:, :cut].flatten(0, 1), labels[:, :cut].flatten(0, 1)
     xte, yte = clouds[:, cut:].flatten(0, 1), labels[:, cut:].flatten(0, 1)
-    pooling, _, centre = variant.partition("+")
-    enc = PointEncoder(4, 3, features, True, pooling, centre_sources=centre == "centre")
+    pooling, *extra = variant.split("+")
+    enc = PointEncoder(4, 3, features, True, pooling, centre_sources="centre" in extra,
+                       goal_rotation="goalrot" in extra)  # fmt: skip
     enc.update_normalization(xtr)  # the running statistics, as the student's
     enc.eval()  # the statistics stay those of the training frames
     d = enc.out_dim
@@ -125,7 +126,8 @@ def main(argv=None) -> int:
         nargs="+",
         default=list(VARIANTS),
         choices=VARIANTS,
-        help="pooling, +centre: each source about its centroid, with its moments",
+        help="pooling; +centre: each source about its centroid, with its moments; "
+        "+goalrot: the principal frames' rotation of the object against the goal",
     )
     p.add_argument(
         "--features",

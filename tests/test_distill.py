@@ -275,3 +275,41 @@ def test_centred_sources_make_shape_features_independent_of_position():
     torch.testing.assert_close(raw0, cov[tuple(torch.triu_indices(3, 3))] / 0.02**2,
                                atol=1e-3, rtol=0)  # fmt: skip
     assert {"stats_normalizer._mean", "stats_normalizer._std"} <= set(enc.state_dict())
+
+
+def test_goal_rotation_is_the_rotation_between_two_clouds_of_one_shape():
+    """point_goal_rotation: the principal frames of the object's cloud and the goal's (one
+    asymmetric shape, two poses) give their relative rotation; appended to the feature."""
+    from dexrl.learners.point_student import PointEncoder, principal_frames
+    from dexrl.tasks.rotations import quat_conj, quat_mul, quat_rotate, random_quat
+
+    gen = torch.Generator().manual_seed(3)
+    n, k = 5, 40
+    # a skewed, anisotropic shape: distinct spreads and third moments along each axis
+    local = torch.randn(k, 3, generator=gen) * torch.tensor([0.03, 0.015, 0.007])
+    local = local + 0.6 * local.square() / torch.tensor([0.03, 0.015, 0.007])
+    qa = random_quat(n, gen, dtype=torch.float32)
+    qb = random_quat(n, gen, dtype=torch.float32)
+    obj = quat_rotate(qa[:, None].expand(n, k, 4), local.expand(n, k, 3)) + 0.05
+    goal = quat_rotate(qb[:, None].expand(n, k, 4), local.expand(n, k, 3)) - 0.02
+    hand = torch.randn(n, 6, 3, generator=gen) * 0.02
+    xyz = torch.cat((hand, obj, goal), 1)
+    src = torch.tensor([0] * 6 + [1] * k + [2] * k).expand(n, -1)
+    frames = principal_frames(xyz, src, 3)
+    eye = torch.eye(3).expand(n, 3, 3)
+    torch.testing.assert_close(frames @ frames.transpose(-1, -2), eye.unsqueeze(1).expand(n, 3, 3, 3),
+                               atol=1e-4, rtol=0)  # fmt: skip
+    assert bool((torch.linalg.det(frames) > 0).all())  # rotations, not reflections
+    rel = frames[:, 1] @ frames[:, 2].transpose(-1, -2)
+    want = quat_mul(qa, quat_conj(qb))
+    cols = torch.stack([quat_rotate(want, e.expand(n, 3)) for e in torch.eye(3)], -1)
+    torch.testing.assert_close(rel, cols, atol=1e-3, rtol=0)
+    enc = PointEncoder(4, 3, (6,), goal_rotation=True)
+    assert enc.out_dim == 6 + 9
+    flat = torch.cat((xyz, src[..., None].float()), -1).reshape(n, -1)
+    torch.testing.assert_close(enc(flat)[:, 6:], rel.flatten(-2), atol=1e-3, rtol=0)
+    # a source without points gives the identity
+    torch.testing.assert_close(principal_frames(hand, torch.zeros(n, 6, dtype=torch.long), 3)[:, 2],
+                               eye)  # fmt: skip
+    with pytest.raises(ValueError, match="goal_rotation"):
+        PointEncoder(4, 2, (6,), goal_rotation=True)

@@ -61,11 +61,19 @@ class PointEncoder(nn.Module):
     goal's clouds, the same shape in two orientations, give directly comparable features;
     the moments' principal axes turn with the object (a hand-made cue that a max pool does
     not compute: a plain PointNet read the object's position from its cloud and not its
-    rotation against the goal, ``bench/probe_point_pose.py``)."""
+    rotation against the goal, ``bench/probe_point_pose.py``).
+
+    With ``goal_rotation`` the 9 entries of a classical estimate of the object's rotation
+    against the goal are appended: :func:`principal_frames` of the object's points (source
+    1) and of the goal's (source 2), ``F_object · F_goalᵀ``. A learned PointNet did not read
+    this rotation from the clouds (held-out error 0.76–0.85 of the label's variance, the
+    probe); this estimate is within 0.2 rad of it in ~78 % of frames, and off by a flip of
+    principal axes in most of the rest, which a network can learn to distrust. It needs the
+    object's points apart from the scene's (stage 1's synthetic clouds)."""
 
     def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...],
                  normalize: bool = True, pooling: str = "max",
-                 centre_sources: bool = False) -> None:  # fmt: skip
+                 centre_sources: bool = False, goal_rotation: bool = False) -> None:  # fmt: skip
         super().__init__()
         if pooling not in POOLINGS:
             raise ValueError(f"point pooling must be one of {POOLINGS}, got '{pooling}'")
@@ -77,7 +85,12 @@ class PointEncoder(nn.Module):
             d = f
         self.mlp = nn.Sequential(*layers)
         stats = 9 * num_sources if self.centre_sources else 0
+        self.goal_rotation = bool(goal_rotation)
+        if self.goal_rotation and num_sources < 3:
+            raise ValueError(f"goal_rotation needs the object's and the goal's sources (1 and "
+                             f"2), got {num_sources} sources")  # fmt: skip
         self.out_dim = d * (num_sources if pooling == "per-source" else 1) + stats
+        self.out_dim += 9 if self.goal_rotation else 0
         # eps well below the coordinates' spread (rsl_rl's default 1e-2 m is a third of it)
         self.xyz_normalizer = EmpiricalNormalization(3, eps=1e-5) if normalize else nn.Identity()
         if self.centre_sources:
@@ -119,6 +132,10 @@ class PointEncoder(nn.Module):
             pooled = out.scatter_reduce(-2, idx, feats, reduce="amax").flatten(-2)
         if self.centre_sources:
             pooled = torch.cat((pooled, self.stats_normalizer(stats)), -1)
+        if self.goal_rotation:
+            frames = principal_frames(*self.split(flat), self.num_sources)  # [.., S, 3, 3]
+            rel = frames[..., 1, :, :] @ frames[..., 2, :, :].transpose(-1, -2)
+            pooled = torch.cat((pooled, rel.flatten(-2)), -1)
         return pooled
 
     def update_normalization(self, flat: torch.Tensor) -> None:
@@ -134,6 +151,35 @@ class PointEncoder(nn.Module):
             self.xyz_normalizer.update(xyz.reshape(-1, 3))
 
 
+@torch.no_grad()
+def principal_frames(xyz: torch.Tensor, src: torch.Tensor, num_sources: int) -> torch.Tensor:
+    """[.., S, 3, 3]: each source's principal axes (the columns, largest spread first), each
+    pointed where its points' third moment along it is positive, the third axis the cross
+    product of the first two (a rotation). A rigid motion of a source's points turns its
+    frame with them, so that two clouds of one asymmetric shape give their relative rotation
+    as ``F_a · F_bᵀ``. Close second moments (a near-symmetric shape) make the axes unstable,
+    and third moments near 0 their signs. A source without points gives the identity.
+
+    Written here because no library computes a batched, sign-fixed PCA frame per labelled
+    point subset; no gradient flows (the points are observations)."""
+    onehot = nn.functional.one_hot(src, num_sources).to(xyz.dtype)  # [.., P, S]
+    count = onehot.sum(-2).clamp(min=1.0)[..., None]
+    centroid = onehot.transpose(-1, -2) @ xyz / count  # [.., S, 3]
+    centred = xyz - onehot @ centroid  # [.., P, 3]
+    cov = torch.einsum("...ps,...pi,...pj->...sij", onehot, centred, centred) / count[..., None]
+    eye = torch.eye(3, dtype=xyz.dtype, device=xyz.device)
+    _, vec = torch.linalg.eigh(cov + 1e-12 * eye)  # ascending eigenvalues
+    vec = vec.flip(-1)  # largest first
+    proj = torch.einsum("...pi,...sik->...psk", centred, vec)  # [.., P, S, 3]
+    third = torch.einsum("...ps,...psk->...sk", onehot, proj**3)
+    sign = torch.where(third < 0, -1.0, 1.0).to(xyz.dtype)
+    vec = vec * sign[..., None, :]
+    e3 = torch.linalg.cross(vec[..., 0], vec[..., 1], dim=-1)
+    frames = torch.stack((vec[..., 0], vec[..., 1], e3), -1)
+    empty = (onehot.sum(-2) == 0)[..., None, None]
+    return torch.where(empty, eye, frames)
+
+
 class PointRNNModel(RNNModel):
     """rsl_rl's RNNModel whose input is [PointEncoder(points), normalised other groups]."""
 
@@ -142,10 +188,10 @@ class PointRNNModel(RNNModel):
                  rnn_type="gru", rnn_hidden_dim=256, rnn_num_layers=1, point_dim=4,
                  num_sources=3, point_features=(64, 128, 256),
                  point_normalization=True, point_pooling="max", point_centre_sources=False,
-                 pose_label_group="") -> None:  # fmt: skip
+                 point_goal_rotation=False, pose_label_group="") -> None:  # fmt: skip
         self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
                            bool(point_normalization), str(point_pooling),
-                           bool(point_centre_sources))  # fmt: skip
+                           bool(point_centre_sources), bool(point_goal_rotation))  # fmt: skip
         self.pose_label_group = str(pose_label_group)
         self._pose_io: tuple[torch.Tensor, torch.Tensor] | None = None
         self._proprio_normalization = obs_normalization
@@ -158,14 +204,15 @@ class PointRNNModel(RNNModel):
         groups, _ = super()._get_obs_dim(obs, obs_groups, obs_set)
         if len(groups) < 1:
             raise ValueError("PointRNNModel needs the point group first in its obs groups")
-        point_dim, num_sources, features, normalize, pooling, centre = self._point_cfg
+        point_dim, num_sources, features, normalize, pooling, centre, goal_rot = self._point_cfg
         width = obs[groups[0]].shape[-1]
         if width % point_dim:
             raise ValueError(
                 f"point group '{groups[0]}' has {width} values, not a multiple of point_dim "
                 f"{point_dim}"
             )
-        self.encoder = PointEncoder(point_dim, num_sources, features, normalize, pooling, centre)
+        self.encoder = PointEncoder(point_dim, num_sources, features, normalize, pooling, centre,
+                                    goal_rot)  # fmt: skip
         if self.pose_label_group:
             if self.pose_label_group not in obs.keys():
                 raise ValueError(f"the pose head's label group '{self.pose_label_group}' is not "

@@ -51,6 +51,10 @@ class Config:
     """Each source's points about their own centroid before the PointNet, and the sources'
     centroids and second moments appended to its feature (``point_group`` only;
     :class:`~dexrl.learners.point_student.PointEncoder`)."""
+    point_goal_rotation: bool = False
+    """Append a classical estimate of the object's rotation against the goal (the principal
+    frames of their two clouds) to the PointNet's feature (``point_group`` only; stage 1:
+    it needs the object's points apart, :class:`~dexrl.learners.point_student.PointEncoder`)."""
     pose_weight: float = 0.0
     """Weight of an auxiliary loss on the point student: a head on the point feature regresses
     the env's privileged ``pose_label`` group (the object's position and its orientation
@@ -165,7 +169,8 @@ def student_cfg(cfg: Config) -> dict:
                      point_features=list(cfg.point_features),
                      point_normalization=cfg.point_normalization,
                      point_pooling=cfg.point_pooling,
-                     point_centre_sources=cfg.point_centre_sources)  # fmt: skip
+                     point_centre_sources=cfg.point_centre_sources,
+                     point_goal_rotation=cfg.point_goal_rotation)  # fmt: skip
         if cfg.pose_weight > 0:
             model["pose_label_group"] = cfg.pose_label_group
     if cfg.action_noise_std > 0:
