@@ -542,6 +542,9 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
     model = rsl_distill.load_actor(run, env)
     assert hasattr(model, "pose_head")
     env.close()
+    # a point student cannot be exported yet: a clear refusal, no files
+    assert main(["export", str(sdir), "--out", str(tmp_path / "exp")]) == 2
+    assert not (tmp_path / "exp" / "policy.onnx").exists()
     # a pose head needs a point network
     with pytest.raises(ValueError, match="pose_weight"):
         rsl_distill.Config(pose_weight=1.0)

@@ -31,6 +31,14 @@ def export_main(run, out_dir: Path, argv: list[str]) -> int:
     except CheckpointError as e:
         print(f"dexrl export: {e}", file=sys.stderr)
         return 2
+    from dexrl.learners.point_student import PointRNNModel
+
+    if isinstance(model, PointRNNModel):  # rsl_rl's exporters skip its PointNet: refuse
+        env.close()
+        print(f"dexrl export: '{run.dir}' is a point-cloud student (PointRNNModel); rsl_rl's "
+              "TorchScript and ONNX exporters take only its recurrent part, so it cannot be "
+              "exported yet (export an rsl-ppo actor or a state student)", file=sys.stderr)  # fmt: skip
+        return 2
     out = Path(args.out) if args.out else out_dir / "export"
     out.mkdir(parents=True, exist_ok=True)
     jit_path, onnx_path = out / "policy.pt", out / "policy.onnx"
