@@ -76,11 +76,10 @@ def student_throughput(worlds: int = 256, steps: int = 16) -> list[tuple]:
     from tensordict import TensorDict
 
     from dexrl.learners.point_student import PointRNNModel
+    from dexrl.learners.rsl_distill import PRESETS
 
     torch.set_num_threads(1)
     rows = []
-    from dexrl.learners.rsl_distill import PRESETS
-
     sizes = ((PRESETS["paper"].point_features, 128), (PRESETS["cpu"].point_features, 64))
     for features, per_source in sizes:
         points = 3 * per_source  # hand, object, goal

@@ -16,6 +16,8 @@ its centroid with its moments appended) and width given. Worlds are split 80/20,
 held-out frames come from other episodes. It prints, per epoch, the mean squared error of the
 position and of the rotation entries on the held-out frames against their variance (the
 error of predicting the mean): a fraction of 1 reads nothing from the cloud, 0 reads it all.
+First it prints how close the classical estimate that ``point_goal_rotation`` appends (the
+principal frames of the object's and the goal's clouds) comes to the true rotation.
 """
 
 from __future__ import annotations
@@ -45,11 +47,10 @@ def collect(teacher: str, envs: int, steps: int, every: int, seed: int):
         env = rsl_ppo.make_env(run, envs, seed, threads=1,
                                task_cfg=replace(run.cfg.task, **overrides))  # fmt: skip
         actor = rsl_ppo.load_actor(run, env)
-        obs, step = env.get_observations(), env.step
     else:
         env = registry.make_env("visual-reorient", envs, "three-finger", seed=seed, nthread=1,
                                 preset_name="cpu", **overrides)  # fmt: skip
-        obs, step = env.get_observations(), env.step
+    obs, base_rot_t = env.get_observations(), env.task.clouds.base_rot_t
     gen = torch.Generator().manual_seed(seed)
     clouds, labels = [], []
     with torch.inference_mode():
@@ -58,13 +59,38 @@ def collect(teacher: str, envs: int, steps: int, every: int, seed: int):
                 a = actor(obs).clamp(-1, 1)
             else:
                 a = torch.rand((envs, env.num_actions), generator=gen) * 2 - 1
-            out = step(a)
-            obs = out[0]
+            obs = env.step(a)[0]
             if t % every == 0:
                 clouds.append(obs["points"].clone())
                 labels.append(obs["pose_label"].clone())
     env.close()
-    return torch.stack(clouds), torch.stack(labels)
+    return torch.stack(clouds), torch.stack(labels), base_rot_t
+
+
+def label_rotation(labels) -> torch.Tensor:
+    """[T·N, 3, 3]: the true rotation of the object against the goal, from the label's two
+    columns (the third is their cross product)."""
+    lab = labels.flatten(0, 1)
+    return torch.stack((lab[:, 3:6], lab[:, 6:9], torch.linalg.cross(lab[:, 3:6], lab[:, 6:9])), -1)
+
+
+def angle(r: torch.Tensor) -> torch.Tensor:
+    """The angle (rad) of each rotation matrix of ``r`` [.., 3, 3]."""
+    return torch.arccos(((r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
+
+
+def principal_frame_error(clouds, labels, base_rot_t) -> torch.Tensor:
+    """[T·N] angle (rad) between the true rotation of the object against the goal (the
+    label's) and the classical estimate that ``point_goal_rotation`` appends: the rotation
+    between the principal frames of the object's cloud and the goal's, taken from the base
+    frame, where the clouds are, back to the world, where the label is."""
+    from dexrl.learners.point_student import principal_frames
+
+    pts = clouds.flatten(0, 1).unflatten(-1, (-1, 4))
+    frames = principal_frames(pts[..., :3], pts[..., 3].round().long(), 3)
+    rel = frames[:, 1] @ frames[:, 2].transpose(-1, -2)
+    rel = base_rot_t.T @ rel @ base_rot_t  # p_base = R_baseᵀ (p − b), R_base = base_rot_tᵀ
+    return angle(label_rotation(labels).transpose(-1, -2) @ rel)
 
 
 def fit(clouds, labels, features, variant, epochs, batch, lr, seed, held_out):
@@ -153,10 +179,16 @@ def main(argv=None) -> int:
     if not 0 < held < a.envs:
         p.error(f"--held-out must be in [1, {a.envs - 1}], got {held}")
     t = time.time()
-    clouds, labels = collect(a.teacher, a.envs, a.steps, a.every, a.seed)
+    clouds, labels, base_rot_t = collect(a.teacher, a.envs, a.steps, a.every, a.seed)
     who = f"teacher {a.teacher}" if a.teacher else "uniform random actions"
     print(f"collected {clouds.shape[0]}×{clouds.shape[1]} frames under {who} in "
           f"{time.time() - t:.0f} s")  # fmt: skip
+    err = principal_frame_error(clouds, labels, base_rot_t)
+    print(f"the principal frames' rotation of the object against the goal, against the true "
+          f"one, over all {len(err)} frames: within 0.2 rad in {(err < 0.2).float().mean():.0%}, "
+          f"within 0.4 rad in {(err < 0.4).float().mean():.0%}, off by > 1.6 rad in "
+          f"{(err > 1.6).float().mean():.0%} (the true rotation's median angle "
+          f"{angle(label_rotation(labels)).median():.2f} rad)")  # fmt: skip
     rows = []
     for w in widths:
         for v in a.variants:

@@ -438,28 +438,37 @@ def test_depth_points_back_project_onto_the_scene():
     e.close()
 
 
-def test_student_done_head_is_labelled_with_the_orientation_error(tmp_path):
-    """With done_action, the teacher (wrapped) labels the student's last output with the env's
-    tol − error; the student's env reads that output as its done action."""
+def _tiny_point_student(tmp_path, iterations: int, *student_sets: str):
+    """A tiny MLP teacher of visual-reorient and a tiny GRU point-cloud student of it, both
+    trained by the CLI for ``iterations``; ``student_sets`` are the student's extra
+    ``--set`` values. Returns the two run folders."""
     from dexrl.cli import main
-    from dexrl.learners.point_student import MLPTeacherWithErrorLabel
 
-    common = ["--run-dir", str(tmp_path), "--quiet", "--threads", "1", "--iterations", "1",
-              "--set", "max_episode_steps=8"]  # fmt: skip
+    common = ["--run-dir", str(tmp_path), "--quiet", "--threads", "1", "--iterations",
+              str(iterations), "--set", "max_episode_steps=8"]  # fmt: skip
     assert main(["train", "visual-reorient", "--name", "teacher", *common,
                  "--set", "num_mini_batches=1", "--set", "num_envs=2",
                  "--set", "num_steps_per_env=4", "--set", "rnn_type=none",
                  "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
                  "--set", "num_learning_epochs=1"]) == 0  # fmt: skip
     teacher = tmp_path / "visual-reorient" / "teacher"
+    sets = [a for v in student_sets for a in ("--set", v)]
     assert main(["train", "visual-reorient", "--name", "student", *common, "--learner",
                  "rsl-distill", "--set", f"teacher={teacher}", "--set", "obs=synthetic-points",
-                 "--set", "done_action=true", "--set", "done_label=true",
                  "--set", "point_group=points", "--set", "student_obs_group=student",
                  "--set", "rnn_type=gru", "--set", "rnn_hidden_dim=8", "--set", "hidden_dims=(8,)",
                  "--set", "point_features=(8,)", "--set", "points_hand=8",
                  "--set", "points_object=8", "--set", "num_envs=2",
-                 "--set", "num_steps_per_env=4", "--set", "gradient_length=2"]) == 0  # fmt: skip
+                 "--set", "num_steps_per_env=4", "--set", "gradient_length=2", *sets]) == 0  # fmt: skip
+    return teacher, tmp_path / "visual-reorient" / "student"
+
+
+def test_student_done_head_is_labelled_with_the_orientation_error(tmp_path):
+    """With done_action, the teacher (wrapped) labels the student's last output with the env's
+    tol − error; the student's env reads that output as its done action."""
+    from dexrl.learners.point_student import MLPTeacherWithErrorLabel
+
+    teacher, _ = _tiny_point_student(tmp_path, 1, "done_action=true", "done_label=true")
     from dexrl.learners import rsl_distill, rsl_ppo
     from dexrl.runs.lifecycle import Run
 
@@ -502,23 +511,7 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
     from dexrl.learners import rsl_distill, rsl_ppo
     from dexrl.runs.lifecycle import Run
 
-    common = ["--run-dir", str(tmp_path), "--quiet", "--threads", "1", "--iterations", "2",
-              "--set", "max_episode_steps=8"]  # fmt: skip
-    assert main(["train", "visual-reorient", "--name", "teacher", *common,
-                 "--set", "num_mini_batches=1", "--set", "num_envs=2",
-                 "--set", "num_steps_per_env=4", "--set", "rnn_type=none",
-                 "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
-                 "--set", "num_learning_epochs=1"]) == 0  # fmt: skip
-    teacher = tmp_path / "visual-reorient" / "teacher"
-    assert main(["train", "visual-reorient", "--name", "student", *common, "--learner",
-                 "rsl-distill", "--set", f"teacher={teacher}", "--set", "obs=synthetic-points",
-                 "--set", "point_group=points", "--set", "student_obs_group=student",
-                 "--set", "pose_weight=2.0", "--set", "rnn_type=gru",
-                 "--set", "rnn_hidden_dim=8", "--set", "hidden_dims=(8,)",
-                 "--set", "point_features=(8,)", "--set", "points_hand=8",
-                 "--set", "points_object=8", "--set", "num_envs=2",
-                 "--set", "num_steps_per_env=4", "--set", "gradient_length=2"]) == 0  # fmt: skip
-    sdir = tmp_path / "visual-reorient" / "student"
+    teacher, sdir = _tiny_point_student(tmp_path, 2, "pose_weight=2.0")
     rows = list(csv.DictReader(open(sdir / "metrics.csv")))
     assert all(float(r["loss_pose"]) > 0 and float(r["loss_behavior"]) > 0 for r in rows)
     run = Run.open(sdir)
@@ -537,7 +530,10 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
     loss.backward()
     assert student.pose_head[0].weight.grad.abs().sum() > 0
     assert student.encoder.mlp[0].weight.grad.abs().sum() > 0
-    assert alg.loss_fn.take()["pose"] > 0
+    split = alg.loss_fn.split({"behavior": float(loss)})
+    assert split["pose"] > 0
+    torch.testing.assert_close(torch.tensor(split["behavior"]),
+                               torch.nn.functional.mse_loss(actions, labels).detach())  # fmt: skip
     # the trained student loads for evaluation, its pose head with it
     model = rsl_distill.load_actor(run, env)
     assert hasattr(model, "pose_head")

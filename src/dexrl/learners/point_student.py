@@ -67,9 +67,9 @@ class PointEncoder(nn.Module):
     against the goal are appended: :func:`principal_frames` of the object's points (source
     1) and of the goal's (source 2), ``F_object · F_goalᵀ``. A learned PointNet did not read
     this rotation from the clouds (held-out error 0.76–0.85 of the label's variance, the
-    probe); this estimate is within 0.2 rad of it in ~78 % of frames, and off by a flip of
-    principal axes in most of the rest, which a network can learn to distrust. It needs the
-    object's points apart from the scene's (stage 1's synthetic clouds)."""
+    probe); this estimate is within 0.2 rad of it in 78 % of the probe's frames, and off by
+    a flip of principal axes in most of the rest, which a network can learn to distrust. It
+    needs the object's points apart from the scene's (stage 1's synthetic clouds)."""
 
     def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...],
                  normalize: bool = True, pooling: str = "max",
@@ -94,7 +94,7 @@ class PointEncoder(nn.Module):
         # eps well below the coordinates' spread (rsl_rl's default 1e-2 m is a third of it)
         self.xyz_normalizer = EmpiricalNormalization(3, eps=1e-5) if normalize else nn.Identity()
         if self.centre_sources:
-            # the statistics arrive in units of the workspace (:meth:`_centred`), so that the
+            # the statistics arrive in units of the workspace (:func:`moment_stats`), so that the
             # default eps does not dwarf a spread that training has barely sampled
             self.stats_normalizer = EmpiricalNormalization(stats)
 
@@ -103,24 +103,13 @@ class PointEncoder(nn.Module):
         pts = flat.reshape(*flat.shape[:-1], -1, self.point_dim)
         return pts[..., :3], pts[..., 3].round().long().clamp(0, self.num_sources - 1)
 
-    def _centred(self, xyz: torch.Tensor, onehot: torch.Tensor):
-        """Each point about its source's centroid [.., P, 3], and the sources' centroids (in
-        units of 5 cm) and covariances (6 entries, in units of (2 cm)²) [.., 9·S] (0 for an
-        absent source)."""
-        count = onehot.sum(-2).clamp(min=1.0)[..., None]  # [.., S, 1]
-        centroid = onehot.transpose(-1, -2) @ xyz / count  # [.., S, 3]
-        centred = xyz - onehot @ centroid
-        outer = centred[..., :, None] * centred[..., None, :]  # [.., P, 3, 3]
-        cov = torch.einsum("...ps,...pij->...sij", onehot, outer) / count[..., None]
-        iu = torch.triu_indices(3, 3)
-        stats = torch.cat((centroid / 0.05, cov[..., iu[0], iu[1]] / 0.02**2), -1)  # [.., S, 9]
-        return centred, stats.flatten(-2)
-
     def forward(self, flat: torch.Tensor) -> torch.Tensor:
         xyz, src = self.split(flat)
         onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
+        if self.centre_sources or self.goal_rotation:
+            n, centroid, centred, cov = source_moments(xyz, onehot)
         if self.centre_sources:
-            xyz, stats = self._centred(xyz, onehot)
+            xyz = centred
         feats = self.mlp(torch.cat((self.xyz_normalizer(xyz), onehot), -1))
         if self.pooling == "max":
             pooled = feats.amax(-2)
@@ -131,9 +120,9 @@ class PointEncoder(nn.Module):
             idx = src[..., None].expand_as(feats)
             pooled = out.scatter_reduce(-2, idx, feats, reduce="amax").flatten(-2)
         if self.centre_sources:
-            pooled = torch.cat((pooled, self.stats_normalizer(stats)), -1)
+            pooled = torch.cat((pooled, self.stats_normalizer(moment_stats(centroid, cov))), -1)
         if self.goal_rotation:
-            frames = principal_frames(*self.split(flat), self.num_sources)  # [.., S, 3, 3]
+            frames = _frames(onehot, n, centred, cov)  # [.., S, 3, 3]
             rel = frames[..., 1, :, :] @ frames[..., 2, :, :].transpose(-1, -2)
             pooled = torch.cat((pooled, rel.flatten(-2)), -1)
         return pooled
@@ -145,13 +134,32 @@ class PointEncoder(nn.Module):
         xyz, src = self.split(flat)
         if self.centre_sources:
             onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
-            xyz, stats = self._centred(xyz, onehot)
+            _, centroid, xyz, cov = source_moments(xyz, onehot)
+            stats = moment_stats(centroid, cov)
             self.stats_normalizer.update(stats.reshape(-1, stats.shape[-1]))
         if isinstance(self.xyz_normalizer, EmpiricalNormalization):
             self.xyz_normalizer.update(xyz.reshape(-1, 3))
 
 
-@torch.no_grad()
+def source_moments(xyz: torch.Tensor, onehot: torch.Tensor):
+    """Each source's point count [.., S], centroid [.., S, 3], its points about their own
+    source's centroid [.., P, 3] and each source's covariance [.., S, 3, 3] (0 for a source
+    without points), from the points [.., P, 3] and their one-hot sources [.., P, S]."""
+    n = onehot.sum(-2)
+    count = n.clamp(min=1.0)[..., None]  # [.., S, 1]
+    centroid = onehot.transpose(-1, -2) @ xyz / count
+    centred = xyz - onehot @ centroid
+    cov = torch.einsum("...ps,...pi,...pj->...sij", onehot, centred, centred) / count[..., None]
+    return n, centroid, centred, cov
+
+
+def moment_stats(centroid: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
+    """[.., 9·S]: each source's centroid (in units of 5 cm) and the 6 entries of its
+    covariance (in units of (2 cm)²), of order 1 in a hand's workspace."""
+    iu = torch.triu_indices(3, 3)
+    return torch.cat((centroid / 0.05, cov[..., iu[0], iu[1]] / 0.02**2), -1).flatten(-2)
+
+
 def principal_frames(xyz: torch.Tensor, src: torch.Tensor, num_sources: int) -> torch.Tensor:
     """[.., S, 3, 3]: each source's principal axes (the columns, largest spread first), each
     pointed where its points' third moment along it is positive, the third axis the cross
@@ -163,21 +171,23 @@ def principal_frames(xyz: torch.Tensor, src: torch.Tensor, num_sources: int) -> 
     Written here because no library computes a batched, sign-fixed PCA frame per labelled
     point subset; no gradient flows (the points are observations)."""
     onehot = nn.functional.one_hot(src, num_sources).to(xyz.dtype)  # [.., P, S]
-    count = onehot.sum(-2).clamp(min=1.0)[..., None]
-    centroid = onehot.transpose(-1, -2) @ xyz / count  # [.., S, 3]
-    centred = xyz - onehot @ centroid  # [.., P, 3]
-    cov = torch.einsum("...ps,...pi,...pj->...sij", onehot, centred, centred) / count[..., None]
-    eye = torch.eye(3, dtype=xyz.dtype, device=xyz.device)
+    n, _, centred, cov = source_moments(xyz, onehot)
+    return _frames(onehot, n, centred, cov)
+
+
+@torch.no_grad()
+def _frames(onehot, n, centred, cov) -> torch.Tensor:
+    """:func:`principal_frames` from the sources' moments (:func:`source_moments`)."""
+    eye = torch.eye(3, dtype=cov.dtype, device=cov.device)
     _, vec = torch.linalg.eigh(cov + 1e-12 * eye)  # ascending eigenvalues
     vec = vec.flip(-1)  # largest first
     proj = torch.einsum("...pi,...sik->...psk", centred, vec)  # [.., P, S, 3]
     third = torch.einsum("...ps,...psk->...sk", onehot, proj**3)
-    sign = torch.where(third < 0, -1.0, 1.0).to(xyz.dtype)
+    sign = torch.where(third < 0, -1.0, 1.0).to(cov.dtype)
     vec = vec * sign[..., None, :]
     e3 = torch.linalg.cross(vec[..., 0], vec[..., 1], dim=-1)
     frames = torch.stack((vec[..., 0], vec[..., 1], e3), -1)
-    empty = (onehot.sum(-2) == 0)[..., None, None]
-    return torch.where(empty, eye, frames)
+    return torch.where((n == 0)[..., None, None], eye, frames)
 
 
 class PointRNNModel(RNNModel):

@@ -327,28 +327,26 @@ class PoseLoss:
     rsl_rl's ``Distillation.update`` computes ``loss_fn(student(obs), teacher_actions)`` right
     after each student forward pass and offers no other hook; this wraps ``loss_fn`` so that
     the student's pose loss of that same pass (:meth:`PointRNNModel.pose_loss`) joins it,
-    rather than copying rsl_rl's update here. It keeps the two terms' sums apart, so that the
-    logged ``behavior`` loss stays behaviour cloning alone."""
+    rather than copying rsl_rl's update here. rsl_rl then reports the mean of the sum as
+    ``behavior``; :meth:`split` takes the pose term back out of it."""
 
     def __init__(self, bc, student, weight: float) -> None:
         self.bc, self.student, self.weight = bc, student, float(weight)
-        self.sums, self.count = [0.0, 0.0], 0
+        self.pose_sum, self.calls = 0.0, 0
 
     def __call__(self, actions, labels):
-        bc, pose = self.bc(actions, labels), self.student.pose_loss()
-        self.sums[0] += float(bc.detach())
-        self.count += 1
-        if pose is None:
-            return bc
-        self.sums[1] += float(pose.detach())
-        return bc + self.weight * pose
+        loss, pose = self.bc(actions, labels), self.student.pose_loss()
+        self.calls += 1
+        if pose is not None:
+            self.pose_sum += float(pose.detach())
+            loss = loss + self.weight * pose
+        return loss
 
-    def take(self) -> dict[str, float]:
-        """The mean of each term since the last call."""
-        n = max(self.count, 1)
-        out = {"behavior": self.sums[0] / n, "pose": self.sums[1] / n}
-        self.sums, self.count = [0.0, 0.0], 0
-        return out
+    def split(self, losses: dict[str, float]) -> dict[str, float]:
+        """rsl_rl's losses of an update → behaviour cloning alone and the pose head's mean."""
+        pose = self.pose_sum / max(self.calls, 1)
+        self.pose_sum, self.calls = 0.0, 0
+        return {**losses, "behavior": losses["behavior"] - self.weight * pose, "pose": pose}
 
 
 def attach_pose_loss(alg: Distillation, cfg: Config) -> None:
@@ -368,7 +366,7 @@ def update(alg: Distillation) -> dict[str, float]:
     losses = alg.update()
     alg.teacher.reset(hidden_state=memory)
     if isinstance(alg.loss_fn, PoseLoss):
-        losses = alg.loss_fn.take()
+        losses = alg.loss_fn.split(losses)
     return losses
 
 

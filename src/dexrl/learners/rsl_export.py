@@ -25,19 +25,17 @@ def export_main(run, out_dir: Path, argv: list[str]) -> int:
     p.add_argument("--out", default=None, help="folder (default: RUN/export)")
     p.add_argument("--no-check", action="store_true", help="skip the equivalence check")
     args = p.parse_args(argv)
+    if getattr(run.cfg.learner, "point_group", ""):  # rsl_rl's exporters skip its PointNet
+        print(f"dexrl export: '{run.dir}' is a point-cloud student (point_group "
+              f"'{run.cfg.learner.point_group}'); rsl_rl's TorchScript and ONNX exporters take "
+              "only its recurrent part, so it cannot be exported yet (export an rsl-ppo actor "
+              "or a state student)", file=sys.stderr)  # fmt: skip
+        return 2
     try:
         env = rsl_ppo.make_env(run, 1, 42, threads=1)
         model = run.learner_module().load_actor(run, env)
     except CheckpointError as e:
         print(f"dexrl export: {e}", file=sys.stderr)
-        return 2
-    from dexrl.learners.point_student import PointRNNModel
-
-    if isinstance(model, PointRNNModel):  # rsl_rl's exporters skip its PointNet: refuse
-        env.close()
-        print(f"dexrl export: '{run.dir}' is a point-cloud student (PointRNNModel); rsl_rl's "
-              "TorchScript and ONNX exporters take only its recurrent part, so it cannot be "
-              "exported yet (export an rsl-ppo actor or a state student)", file=sys.stderr)  # fmt: skip
         return 2
     out = Path(args.out) if args.out else out_dir / "export"
     out.mkdir(parents=True, exist_ok=True)
