@@ -477,3 +477,44 @@ def test_learn_std_false_keeps_the_exploration_std(tmp_path):
     run = str(root / "pen-spin" / "fixed")
     assert cli.main(["train", "pen-spin", "--resume", run, "--timesteps", "384", "--quiet"]) == 0
     torch.testing.assert_close(log_std("fixed"), init)
+
+
+def test_rsl_ppo_run_trains_and_evaluates_with_a_fixed_std(tmp_path, capsys):
+    """The other learner on the same env: an rsl-ppo run keeps its std at init_std with
+    learn_std=false, and dexrl eval / plot / play take it as a row of its own."""
+    from dexrl import cli
+    from dexrl.eval import pen_spin as ev
+    from dexrl.eval import pen_spin_cli
+    from dexrl.runs.lifecycle import Run
+
+    root = tmp_path / "runs"
+    args = ["--learner", "rsl-ppo", "--preset", "cpu", "--hand", HAND, "--set", "num_envs=4",
+            "--set", "num_steps_per_env=8", "--set", "rnn_type=none", "--set",
+            "actor_hidden_dims=16,16", "--set", "critic_hidden_dims=16", "--set", "init_std=0.1",
+            "--set", "learn_std=false", "--set", "entropy_coef=0.5", "--set", "num_mini_batches=2",
+            "--set", "max_episode_steps=50", "--run-dir", str(root), "--quiet"]  # fmt: skip
+    assert cli.main(["train", "pen-spin", "--iterations", "3", "--name", "r", *args]) == 0
+    run = Run.open(root / "pen-spin" / "r")
+    assert run.learner == "rsl-ppo" and run.cfg.learner.learn_std is False
+    env = pen_spin_cli.make_env(run, 2)
+    policy = pen_spin_cli.trained_policy(run, env)
+    std = policy.model.distribution.log_std_param.exp()  # the house uses std_type "log"
+    torch.testing.assert_close(std.detach(), torch.full_like(std, 0.1))  # 3 updates, then 0.1
+    obs = env.reset()["policy"].numpy()
+    a0, a1 = policy(obs, 0), policy(obs, 1)
+    np.testing.assert_allclose(a0, a1)  # mean actions: the same observation, the same action
+    assert a0.shape == (2, env.num_actions)
+    sampled = pen_spin_cli.RslPolicy(policy.model, deterministic=False)
+    assert not np.allclose(sampled(obs, 1), a0)
+    env.close()
+    assert pen_spin_cli.row_name(run) == "PPO (full), rsl-ppo"
+    res = pen_spin_cli.evaluate_run(run, ev.EvalConfig(seeds=(0,), episodes=2, max_steps=10))
+    assert res["length"][0] == 10
+    ev_args = ["--episodes", "1", "--seeds", "0", "--max-steps", "10"]
+    assert cli.main(["eval", str(run.dir), *ev_args]) == 0
+    assert "PPO (full), rsl-ppo" in (run.dir / "eval" / "eval.md").read_text()
+    assert cli.main(["plot", str(run.dir), "--max-steps", "10"]) == 0
+    assert (run.dir / "plots" / "training_curves.png").stat().st_size > 0
+    capsys.readouterr()
+    assert cli.main(["play", str(run.dir), "--max-steps", "10"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["length"] == 10

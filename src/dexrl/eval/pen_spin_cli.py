@@ -36,9 +36,49 @@ def make_env(run, num_envs: int, *, seed: int = 0, threads: int = 1, task_cfg=No
 
 
 def row_name(run) -> str:
+    """The row of a run: its variant's, and the learner's when it is not SB3 (the paper's)."""
     from dexrl.learners.sb3_ppo import variant_of
 
-    return ROW_NAMES[variant_of(run.cfg.task)]
+    name = ROW_NAMES[variant_of(run.cfg.task)]
+    return name if run.learner == "sb3-ppo" else f"{name}, {run.learner}"
+
+
+class RslPolicy:
+    """An rsl_rl actor (a ``rsl-ppo`` run) as the protocol calls a policy: ``policy(obs [N, O],
+    step) → actions [N, A]``, numpy in and out; mean actions unless ``deterministic`` is False.
+    A recurrent actor's state is reset at step 0 (the protocol plays one episode per world)."""
+
+    def __init__(self, model, deterministic: bool = True) -> None:
+        self.model, self.deterministic = model.eval(), deterministic
+
+    def __call__(self, obs: np.ndarray, step: int = 0) -> np.ndarray:
+        import torch
+        from tensordict import TensorDict
+
+        if step == 0:
+            self.model.reset(None)
+        td = TensorDict({"policy": torch.as_tensor(obs, dtype=torch.float32)},
+                        batch_size=[len(obs)])  # fmt: skip
+        with torch.inference_mode():
+            return self.model(td, stochastic_output=not self.deterministic).cpu().numpy()
+
+
+def trained_policy(run, env, deterministic: bool = True, checkpoint=None):
+    """The trained policy of ``run`` as the protocol calls it, whichever learner trained it:
+    SB3's :class:`~dexrl.learners.sb3_ppo.Actor` (``sb3-ppo``) or rsl_rl's actor behind
+    :class:`RslPolicy` (``rsl-ppo``); ``env`` is the BatchEnv it will act in, ``checkpoint``
+    a checkpoint file of the run (default its latest)."""
+    if run.learner == "sb3-ppo":
+        from dexrl.learners import sb3_ppo
+
+        return sb3_ppo.load_actor(run, checkpoint=checkpoint, deterministic=deterministic)
+    if run.learner != "rsl-ppo":
+        raise ValueError(f"run {run.dir} was trained with '{run.learner}'; pen-spin policies "
+                         f"come from sb3-ppo or rsl-ppo")  # fmt: skip
+    from dexrl.envs.adapters import RslVecEnv
+
+    model = run.learner_module().load_actor(run, RslVecEnv(env), checkpoint)
+    return RslPolicy(model, deterministic)
 
 
 # settings that define a variant or the policy's interface: an evaluation cannot change them
@@ -75,15 +115,19 @@ def evaluate_baselines(run, cfg: ev.EvalConfig, threads: int = 1,
 
 
 def evaluate_run(run, cfg: ev.EvalConfig, deterministic: bool = True, threads: int = 1,
-                 sets=()) -> dict:  # fmt: skip
+                 sets=(), checkpoint=None) -> dict:  # fmt: skip
     """The protocol metrics of ``run``'s PPO policy (mean actions unless ``deterministic`` is
-    False), in its task with ``sets`` applied."""
-    from dexrl.learners import sb3_ppo
-
+    False; its ``checkpoint``, default the latest), in its task with ``sets`` applied."""
     task_cfg = perturbed(run.cfg.task, sets)
-    actor = sb3_ppo.load_actor(run, deterministic=deterministic)
+    actor = None
+
+    def make_policy(env, seed):
+        nonlocal actor  # loaded once, for the first seed's env (every seed's env is the same)
+        actor = actor or trained_policy(run, env, deterministic, checkpoint)
+        return actor
+
     return ev.evaluate(lambda n: make_env(run, n, threads=threads, task_cfg=task_cfg),
-                       lambda env, seed: actor, cfg)  # fmt: skip
+                       make_policy, cfg)  # fmt: skip
 
 
 def evaluate_rows(targets: list[str], cfg: ev.EvalConfig, deterministic: bool = True,
@@ -145,6 +189,15 @@ CURVES = {
     "value loss": "train/value_loss",
     "rotation": "rollout/ep_rotation",
 }
+"""Panel → ``metrics.csv`` column of an ``sb3-ppo`` run (x: ``timesteps``)."""
+RSL_CURVES = {
+    "reward": "episode_reward",
+    "KL": None,  # rsl_rl's PPO does not report it
+    "entropy": "loss_entropy",
+    "value loss": "loss_value",
+    "rotation": "final/rotation",
+}
+"""The same panels of an ``rsl-ppo`` run (x: ``env_steps``)."""
 
 
 def plot_main(targets: list[str], argv: list[str]) -> int:
@@ -158,7 +211,6 @@ def plot_main(targets: list[str], argv: list[str]) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dexrl.learners import sb3_ppo
     from dexrl.runs import common
     from dexrl.tasks import pen_spin as task
 
@@ -172,20 +224,24 @@ def plot_main(targets: list[str], argv: list[str]) -> int:
     fig, axes = plt.subplots(1, len(CURVES), figsize=(4 * len(CURVES), 3.2))
     for run, _ in opened:  # training curves, from metrics.csv (the numbers TensorBoard has)
         rows = common.read_metrics(run.dir)
-        for ax, (label, key) in zip(axes, CURVES.items(), strict=True):
-            pts = [(row["timesteps"], row[key]) for row in rows if key in row]
+        sb3 = run.learner == "sb3-ppo"
+        x, keys = ("timesteps", CURVES) if sb3 else ("env_steps", RSL_CURVES)
+        for ax, label in zip(axes, CURVES, strict=True):
+            key = keys[label]
+            pts = [(row[x], row[key]) for row in rows if key in row and row[key] == row[key]]
             if pts:
                 ax.plot(*zip(*pts, strict=True), label=run.name)
             ax.set_title(label)
             ax.set_xlabel("timesteps")
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7)
     fig.tight_layout()
     written = [out / "training_curves.png"]
     fig.savefig(written[0], dpi=90)
     plt.close(fig)
     for run, _ in opened:  # touch over one episode and the contact heat map, per policy
         env = make_env(run, 1)
-        ep = ev.run_episode(env, sb3_ppo.load_actor(run), a.seed, a.max_steps, record=True)
+        ep = ev.run_episode(env, trained_policy(run, env), a.seed, a.max_steps, record=True)
         dt = env.control_dt
         env.close()
         fig, ax = plt.subplots(figsize=(8, 3.2))
@@ -227,15 +283,15 @@ def play_main(target: str, argv: list[str]) -> int:
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--policy", default="trained", choices=["trained", *ev.BASELINES, "zero"])
     a = p.parse_args(argv)
-    from dexrl.learners import sb3_ppo
-
     try:
         run, out_dir = open_target(target)
         env = make_env(run, 1, seed=a.seed)
         policy = (
-            sb3_ppo.load_actor(run) if a.policy == "trained" else ev.baseline(a.policy, env, a.seed)
+            trained_policy(run, env)
+            if a.policy == "trained"
+            else ev.baseline(a.policy, env, a.seed)
         )
-    except CheckpointError as e:
+    except (CheckpointError, ValueError) as e:
         print(f"dexrl play: {e}", file=sys.stderr)
         return 2
     frames: list[np.ndarray] = []

@@ -46,6 +46,9 @@ class Config:
     """Running mean/std normalisation of each model's inputs (stored in checkpoints)."""
     init_std: float = 1.0
     """Initial standard deviation of the Gaussian policy (actions live in [−1, 1])."""
+    learn_std: bool = True
+    """Learn the std (rsl_rl's default); False keeps it at ``init_std`` for the whole run (the
+    pen-spinning recipe: a learned std drifted and the pen was dropped or never turned)."""
     learning_rate: float = 3e-4
     """Adam learning rate (the start value when ``schedule`` is "adaptive")."""
     schedule: str = "fixed"
@@ -138,6 +141,7 @@ def train_cfg(cfg: Config, multi_gpu: dict | None = None) -> dict:
             "class_name": "GaussianDistribution",
             "init_std": cfg.init_std,
             "std_type": "log",
+            "learn_std": cfg.learn_std,
         },
     }
     critic = {
