@@ -266,3 +266,28 @@ def test_the_shipped_rotate_z_policy_turns_the_cube():
         env.close()
         turned[who] = float(total.mean())
     assert turned["trained"] > 0.3 and turned["trained"] > 3 * max(turned["random"], 0.05)
+
+
+def test_the_shipped_visual_student_acts_on_held_out_objects():
+    """pretrained:visual-dexterity/three-finger-table, a point-cloud student (rsl-distill),
+    loads without its teacher and acts in the held-out-object env it was not trained on."""
+    import numpy as np
+
+    policy = pretrained.load("visual-dexterity/three-finger-table")
+    assert policy.learner == "rsl-distill" and policy.hand == "three-finger"
+    assert policy.obs_groups == ["points", "student"]
+    env = policy.make_env(objects="held-out")
+    try:
+        obs, info = env.reset(seed=0)
+        policy.reset()
+        for _ in range(5):
+            action = policy.act(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    assert action.shape == (policy.action_dim,) and np.all(np.abs(action) <= 1)
+    assert "declared_done" in info and np.isfinite(info["angle_to_target"])
+    teacher = pretrained.load("visual-dexterity/three-finger-table-teacher")
+    assert teacher.learner == "rsl-ppo" and teacher.obs_groups == ["policy"]

@@ -216,7 +216,8 @@ class PretrainedPolicy:
 
 # ------------------------------------------------------------------------------------ loaders
 class _RslActor:
-    """An rsl_rl actor restored from a run's checkpoint, for one env at a time."""
+    """An rsl_rl actor restored from a run's checkpoint, for one env at a time: a PPO actor
+    (``rsl-ppo``) or a distilled student (``rsl-distill``; its teacher is not needed)."""
 
     def __init__(self, run, task_cfg, checkpoint: str | Path | None = None) -> None:
         import contextlib
@@ -229,7 +230,7 @@ class _RslActor:
         with contextlib.redirect_stdout(io.StringIO()):
             env = rsl_ppo.make_env(run, 1, 0, threads=1, task_cfg=task_cfg)
         try:
-            self.model = rsl_ppo.load_actor(run, env, checkpoint)
+            self.model = run.learner_module().load_actor(run, env, checkpoint)
             self.obs_dims = {k: int(v.shape[-1]) for k, v in env.get_observations().items()}
             self.num_actions = int(env.num_actions)
         finally:
@@ -331,8 +332,9 @@ def _load_rlpd(run, task_cfg, checkpoint=None):
     return _HiFunActor(run, task_cfg, checkpoint)
 
 
-LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "sb3-ppo": _load_sb3_ppo,
-                                          "fcn-q": _load_fcn_q, "rlpd": _load_rlpd}  # fmt: skip
+LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "rsl-distill": _load_rsl_ppo,
+                                          "sb3-ppo": _load_sb3_ppo, "fcn-q": _load_fcn_q,
+                                          "rlpd": _load_rlpd}  # fmt: skip
 """Learner family → ``loader(run, task_cfg, checkpoint=None)`` returning an actor with
 ``task_config``, ``checkpoint_info``, ``num_actions``, ``obs_groups``, ``obs_dims``,
 ``reset()`` and ``act(dict of 1-D float32 arrays) -> array [A]``."""
