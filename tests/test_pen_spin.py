@@ -518,3 +518,33 @@ def test_rsl_ppo_run_trains_and_evaluates_with_a_fixed_std(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["play", str(run.dir), "--max-steps", "10"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["length"] == 10
+
+
+def test_pen_mass_scale_draws_each_worlds_pen_mass_at_reset():
+    """pen_mass_scale re-draws the pen's mass per world and episode in the model MuJoCo
+    steps; a heavier pen presses harder on the fingers (touch), which is how a policy can
+    tell; (1, 1) leaves the model shared."""
+    from dexrl.tasks.pen_spin import PEN_BODY, PenSpinConfig
+
+    with pytest.raises(ValueError, match="pen_mass_scale"):
+        PenSpinConfig(pen_mass_scale=(2.0, 1.0))
+    env = _env(4, pen_mass_scale=(1.0, 3.0))
+    env.seed(0)
+    env.reset()
+    task, b = env.task, env.sim.name2id(mujoco.mjtObj.mjOBJ_BODY, PEN_BODY)
+    nominal = float(env.sim.model.body_mass[b])
+    per_world = np.array([env.sim.get_model(i).body_mass[b] for i in range(4)])
+    np.testing.assert_allclose(per_world, task.pen_mass.numpy(), rtol=1e-6)
+    assert (per_world >= nominal).all() and (per_world <= 3 * nominal).all()
+    assert per_world.std() > 0.05 * nominal  # drawn per world
+    env.close()
+    touch = {}
+    for scale in (1.0, 3.0):  # the same start, a zero action: the heavier pen weighs more
+        e = _env(1, pen_mass_scale=(scale, scale))
+        e.seed(0)
+        e.reset()
+        for _ in range(25):
+            e.step(torch.zeros(1, e.num_actions))
+        touch[scale] = float(e.task.last_state.touch[0].sum())
+        e.close()
+    assert touch[3.0] > touch[1.0], touch

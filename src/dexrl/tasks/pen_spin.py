@@ -283,6 +283,10 @@ class PenSpinTask:
         self.joint_qadr = tensor(model.jnt_qposadr[jid], torch.long)
         pj = sim.name2id(obj.mjOBJ_JOINT, PEN_JOINT)
         self.pen_qadr, self.pen_dadr = int(model.jnt_qposadr[pj]), int(model.jnt_dofadr[pj])
+        self.sim = sim
+        self.pen_body = sim.name2id(obj.mjOBJ_BODY, PEN_BODY)
+        self.pen_mass = torch.full((n,), float(model.body_mass[self.pen_body]), device=dev)
+        """Each world's pen mass (kg) this episode (``pen_mass_scale`` × the nominal)."""
 
         def adr(name, dim):
             return int(model.sensor_adr[sim.name2id(obj.mjOBJ_SENSOR, name)]) + np.arange(dim)
@@ -354,8 +358,24 @@ class PenSpinTask:
         self.start_pos = self.start_pos.index_copy(0, ids, qpos[:, a : a + 3].float())
         self.paid[ids] = False
         self.episode_steps[ids] = 0
+        if self.cfg.pen_mass_scale != (1.0, 1.0):
+            self._draw_pen_mass(ids, generator)
         cols = torch.arange(qpos.shape[1], device=dev)
         return Reset(qpos_cols=cols, qpos=qpos, ctrl=self.start_ctrl.repeat(k, 1))
+
+    def _draw_pen_mass(self, ids: torch.Tensor, generator: torch.Generator) -> None:
+        """Pen mass and inertia of worlds ``ids`` × U(pen_mass_scale), written to their
+        per-world model fields; ``set_const`` on those rows (the mass feeds derived constants)."""
+        lo, hi = self.cfg.pen_mass_scale
+        u = lo + (hi - lo) * torch.rand(ids.numel(), generator=generator, device=self.device)
+        b, rows = self.pen_body, ids.cpu().numpy()
+        mass = float(self.model.body_mass[b]) * u
+        self.pen_mass = self.pen_mass.index_copy(0, ids, mass)
+        scale = u.cpu().numpy().astype(np.float64)
+        self.sim.model_field("body_mass").numpy()[rows, b] = self.model.body_mass[b] * scale
+        inertia = self.model.body_inertia[b][None] * scale[:, None]
+        self.sim.model_field("body_inertia").numpy()[rows, b] = inertia
+        self.sim.set_const(ids)
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:

@@ -159,6 +159,10 @@ class PenSpinConfig:
     init_noise: float = 0.005
     """At reset the pen slides U(−init_noise, init_noise) m along its axis in the grasp and
     turns U(−π, π) about it (its pose re-drawn; the grasp is unchanged)."""
+    pen_mass_scale: tuple[float, float] = (1.0, 1.0)
+    """At reset each world's pen mass (and inertia) is its nominal ``scene.pen_mass`` × U(lo,
+    hi), re-drawn per world and episode (domain randomisation; (1, 1): off, the paper's). The
+    policy observes no mass: only touch forces tell a heavier pen from a light one."""
     clock_hz: float = 0.0
     """0 (the paper's observation): no clock. > 0: append the episode progress step/max_steps
     (which tells the policy the reward phase) and sin/cos(2π · clock_hz · t)."""
@@ -214,6 +218,11 @@ class PenSpinConfig:
                              f"got {list(self.weights)}")  # fmt: skip
         if self.clock_hz < 0 or self.init_noise < 0:
             raise ValueError("clock_hz and init_noise must be >= 0")
+        scale = tuple(float(x) for x in self.pen_mass_scale)
+        if len(scale) != 2 or not 0 < scale[0] <= scale[1]:
+            raise ValueError(f"pen_mass_scale must be (lo, hi) with 0 < lo <= hi, got "
+                             f"{self.pen_mass_scale}")  # fmt: skip
+        object.__setattr__(self, "pen_mass_scale", scale)
         for name in ("success_angle", "sparse_success_angle", "success_tilt", "held_distance",
                      "drop_height", "drop_tilt"):  # fmt: skip
             if getattr(self, name) <= 0:
