@@ -130,18 +130,22 @@ def train_all(paths: dict[str, Path], a) -> int:
     return rc
 
 
-def checkpoints(run) -> list[tuple[int, Path]]:
+def checkpoints(run, episodes: int) -> list[tuple[int, Path | None]]:
     """(env steps, file) of every checkpoint of a run (the numbered ones, and ``latest.pt``
-    where it holds steps none of them does), by steps."""
-    out = {}
+    where it holds steps none of them does), by steps; a kept evaluation whose checkpoint is
+    gone (a run copied without its numbered checkpoints) counts, with file None."""
+    out: dict[int, Path | None] = {}
     folder = run.dir / "checkpoints"
     for f in [*sorted(folder.glob("model_*.pt")), folder / "latest.pt"]:
-        ck = run.load_checkpoint(f)
-        out.setdefault(int(ck.get("env_steps", ck.get("timesteps", 0))), f)
+        if f.is_file():
+            ck = run.load_checkpoint(f)
+            out.setdefault(int(ck.get("env_steps", ck.get("timesteps", 0))), f)
+    for f in (run.dir / "eval").glob(f"learners-*-e{episodes}.json"):
+        out.setdefault(int(json.loads(f.read_text())["steps"]), None)
     return sorted(out.items())
 
 
-def evaluate(run, steps: int, path: Path, episodes: int) -> dict:
+def evaluate(run, steps: int, path: Path | None, episodes: int) -> dict:
     """Protocol metrics of one checkpoint, cached in ``RUN/eval/learners-<steps>-e<episodes>.json``."""
     cache = run.dir / "eval" / f"learners-{steps}-e{episodes}.json"
     if cache.is_file():
@@ -163,7 +167,7 @@ def table(runs: dict, a) -> str:
     for name, run in runs.items():
         x, won, rot = COLUMNS[name]
         rows = [r for r in run.metrics().rows if r.get("time_s")]
-        cks = checkpoints(run)
+        cks = checkpoints(run, a.episodes)
         start = 0.0
         for m in marks:
             window = [r for r in rows if start < float(r["time_s"]) <= 60 * m]
