@@ -365,16 +365,18 @@ class PenSpinTask:
 
     def _draw_pen_mass(self, ids: torch.Tensor, generator: torch.Generator) -> None:
         """Pen mass and inertia of worlds ``ids`` × U(pen_mass_scale), written to their
-        per-world model fields; ``set_const`` on those rows (the mass feeds derived constants)."""
+        per-world model fields (torch views, on either backend); ``set_const`` on those rows
+        (the mass feeds derived constants)."""
         lo, hi = self.cfg.pen_mass_scale
         u = lo + (hi - lo) * torch.rand(ids.numel(), generator=generator, device=self.device)
-        b, rows = self.pen_body, ids.cpu().numpy()
-        mass = float(self.model.body_mass[b]) * u
-        self.pen_mass = self.pen_mass.index_copy(0, ids, mass)
-        scale = u.cpu().numpy().astype(np.float64)
-        self.sim.model_field("body_mass").numpy()[rows, b] = self.model.body_mass[b] * scale
-        inertia = self.model.body_inertia[b][None] * scale[:, None]
-        self.sim.model_field("body_inertia").numpy()[rows, b] = inertia
+        b = self.pen_body
+        self.pen_mass = self.pen_mass.index_copy(0, ids, float(self.model.body_mass[b]) * u)
+        for name, nominal in (("body_mass", self.model.body_mass[b]),
+                              ("body_inertia", self.model.body_inertia[b])):  # fmt: skip
+            f = self.sim.model_field(name)
+            rows = ids.to(f.device)
+            scale = u.to(f.device, f.dtype).reshape(-1, *([1] * (np.ndim(nominal))))
+            f[rows, b] = torch.as_tensor(nominal, dtype=f.dtype, device=f.device) * scale
         self.sim.set_const(ids)
 
     # ---------------------------------------------------------------------------- actions
