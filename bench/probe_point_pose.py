@@ -84,11 +84,10 @@ def principal_frame_error(clouds, labels, base_rot_t) -> torch.Tensor:
     label's) and the classical estimate that ``point_goal_rotation`` appends: the rotation
     between the principal frames of the object's cloud and the goal's, taken from the base
     frame, where the clouds are, back to the world, where the label is."""
-    from dexrl.learners.point_student import principal_frames
+    from dexrl.learners.point_student import object_to_goal, principal_frames
 
     pts = clouds.flatten(0, 1).unflatten(-1, (-1, 4))
-    frames = principal_frames(pts[..., :3], pts[..., 3].round().long(), 3)
-    rel = frames[:, 1] @ frames[:, 2].transpose(-1, -2)
+    rel = object_to_goal(principal_frames(pts[..., :3], pts[..., 3].round().long(), 3))
     rel = base_rot_t.T @ rel @ base_rot_t  # p_base = R_baseᵀ (p − b), R_base = base_rot_tᵀ
     return angle(label_rotation(labels).transpose(-1, -2) @ rel)
 

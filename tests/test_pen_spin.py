@@ -498,13 +498,13 @@ def test_rsl_ppo_run_trains_and_evaluates_with_a_fixed_std(tmp_path, capsys):
     assert run.learner == "rsl-ppo" and run.cfg.learner.learn_std is False
     env = pen_spin_cli.make_env(run, 2)
     policy = pen_spin_cli.trained_policy(run, env)
-    std = policy.model.distribution.log_std_param.exp()  # the house uses std_type "log"
+    std = policy.actor.model.distribution.log_std_param.exp()  # the house uses std_type "log"
     torch.testing.assert_close(std.detach(), torch.full_like(std, 0.1))  # 3 updates, then 0.1
     obs = env.reset()["policy"].numpy()
     a0, a1 = policy(obs, 0), policy(obs, 1)
     np.testing.assert_allclose(a0, a1)  # mean actions: the same observation, the same action
     assert a0.shape == (2, env.num_actions)
-    sampled = pen_spin_cli.RslPolicy(policy.model, deterministic=False)
+    sampled = pen_spin_cli.RslPolicy(policy.actor.model, deterministic=False)
     assert not np.allclose(sampled(obs, 1), a0)
     env.close()
     assert pen_spin_cli.row_name(run) == "PPO (full), rsl-ppo"
@@ -523,7 +523,7 @@ def test_rsl_ppo_run_trains_and_evaluates_with_a_fixed_std(tmp_path, capsys):
 def test_pen_mass_scale_draws_each_worlds_pen_mass_at_reset():
     """pen_mass_scale re-draws the pen's mass per world and episode in the model MuJoCo
     steps; a heavier pen presses harder on the fingers (touch), which is how a policy can
-    tell; (1, 1) leaves the model shared."""
+    tell."""
     from dexrl.tasks.pen_spin import PEN_BODY, PenSpinConfig
 
     with pytest.raises(ValueError, match="pen_mass_scale"):

@@ -19,6 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import torch
+from tensordict import TensorDict
 
 from dexrl.eval import pen_spin as ev
 from dexrl.pretrained import open_target
@@ -45,22 +47,22 @@ def row_name(run) -> str:
 
 class RslPolicy:
     """An rsl_rl actor (a ``rsl-ppo`` run) as the protocol calls a policy: ``policy(obs [N, O],
-    step) → actions [N, A]``, numpy in and out; mean actions unless ``deterministic`` is False.
+    step) → actions [N, A]``, numpy in and out, around the reorientation evaluation's
+    :class:`~dexrl.eval.reorient.PolicyActor` (mean actions unless ``deterministic`` is False).
     A recurrent actor's state is reset at step 0 (the protocol plays one episode per world)."""
 
     def __init__(self, model, deterministic: bool = True) -> None:
-        self.model, self.deterministic = model.eval(), deterministic
+        from dexrl.eval.reorient import PolicyActor
+
+        self.actor = PolicyActor(model, deterministic)
 
     def __call__(self, obs: np.ndarray, step: int = 0) -> np.ndarray:
-        import torch
-        from tensordict import TensorDict
-
         if step == 0:
-            self.model.reset(None)
+            self.actor.reset(None)
         td = TensorDict({"policy": torch.as_tensor(obs, dtype=torch.float32)},
                         batch_size=[len(obs)])  # fmt: skip
         with torch.inference_mode():
-            return self.model(td, stochastic_output=not self.deterministic).cpu().numpy()
+            return self.actor(td).cpu().numpy()
 
 
 def trained_policy(run, env, deterministic: bool = True, checkpoint=None):

@@ -32,10 +32,11 @@ COLUMNS = (
 
 
 class PolicyActor:
-    """An rsl_rl model as an evaluation policy: deterministic (mean) actions, LSTM reset at ends."""
+    """An rsl_rl model as an evaluation policy: mean actions (sampled ones with
+    ``deterministic=False``), LSTM reset at ends."""
 
-    def __init__(self, model: torch.nn.Module) -> None:
-        self.model = model.eval()
+    def __init__(self, model: torch.nn.Module, deterministic: bool = True) -> None:
+        self.model, self.deterministic = model.eval(), deterministic
 
     def reset(self, dones: torch.Tensor | None = None) -> None:
         if dones is None:
@@ -44,7 +45,7 @@ class PolicyActor:
             self.model.reset(dones)
 
     def __call__(self, obs) -> torch.Tensor:
-        return self.model(obs, stochastic_output=False)
+        return self.model(obs, stochastic_output=not self.deterministic)
 
 
 class RandomActor:

@@ -122,8 +122,7 @@ class PointEncoder(nn.Module):
         if self.centre_sources:
             pooled = torch.cat((pooled, self.stats_normalizer(moment_stats(centroid, cov))), -1)
         if self.goal_rotation:
-            frames = _frames(onehot, n, centred, cov)  # [.., S, 3, 3]
-            rel = frames[..., 1, :, :] @ frames[..., 2, :, :].transpose(-1, -2)
+            rel = object_to_goal(_frames(onehot, n, centred, cov))
             pooled = torch.cat((pooled, rel.flatten(-2)), -1)
         return pooled
 
@@ -173,6 +172,12 @@ def principal_frames(xyz: torch.Tensor, src: torch.Tensor, num_sources: int) -> 
     onehot = nn.functional.one_hot(src, num_sources).to(xyz.dtype)  # [.., P, S]
     n, _, centred, cov = source_moments(xyz, onehot)
     return _frames(onehot, n, centred, cov)
+
+
+def object_to_goal(frames: torch.Tensor) -> torch.Tensor:
+    """[.., 3, 3]: the rotation of the object's cloud (source 1) against the goal's (source 2),
+    ``F_object · F_goalᵀ``, from :func:`principal_frames` [.., S, 3, 3]."""
+    return frames[..., 1, :, :] @ frames[..., 2, :, :].transpose(-1, -2)
 
 
 @torch.no_grad()

@@ -255,7 +255,7 @@ class _RslActor:
         return action[0].detach().cpu().numpy()
 
 
-def _load_rsl_ppo(run, task_cfg, checkpoint=None):
+def _load_rsl(run, task_cfg, checkpoint=None):
     return _RslActor(run, task_cfg, checkpoint)
 
 
@@ -332,7 +332,7 @@ def _load_rlpd(run, task_cfg, checkpoint=None):
     return _HiFunActor(run, task_cfg, checkpoint)
 
 
-LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl_ppo, "rsl-distill": _load_rsl_ppo,
+LOADERS: dict[str, Callable[..., Any]] = {"rsl-ppo": _load_rsl, "rsl-distill": _load_rsl,
                                           "sb3-ppo": _load_sb3_ppo, "fcn-q": _load_fcn_q,
                                           "rlpd": _load_rlpd}  # fmt: skip
 """Learner family → ``loader(run, task_cfg, checkpoint=None)`` returning an actor with
