@@ -538,9 +538,50 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
     model = rsl_distill.load_actor(run, env)
     assert hasattr(model, "pose_head")
     env.close()
-    # a point student cannot be exported yet: a clear refusal, no files
-    assert main(["export", str(sdir), "--out", str(tmp_path / "exp")]) == 2
-    assert not (tmp_path / "exp" / "policy.onnx").exists()
+    # exported (its pose head left out: it does not act), TorchScript and ONNX, each checked
+    # against the model by the export itself
+    assert main(["export", str(sdir), "--out", str(tmp_path / "exp")]) == 0
+    assert (tmp_path / "exp" / "policy.pt").is_file()
+    assert (tmp_path / "exp" / "policy.onnx").is_file()
     # a pose head needs a point network
     with pytest.raises(ValueError, match="pose_weight"):
         rsl_distill.Config(pose_weight=1.0)
+
+
+def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, capsys):
+    """A student with centred, per-source pooling and the principal-axes goal estimate (the
+    shipped student's point network): its TorchScript gives the model's actions step by step,
+    its recurrent state kept inside and cleared by reset(); ONNX, which has no
+    eigendecomposition, is refused with the reason and no file."""
+    from dexrl.cli import main
+    from dexrl.learners import rsl_distill, rsl_ppo
+    from dexrl.runs.lifecycle import Run
+
+    _, sdir = _tiny_point_student(tmp_path, 1, "point_pooling=per-source",
+                                  "point_centre_sources=true", "point_goal_rotation=true")  # fmt: skip
+    out = tmp_path / "exp"
+    out.mkdir()
+    (out / "policy.onnx").write_text("an earlier export")
+    assert main(["export", str(sdir), "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "no ONNX" in said and "point_goal_rotation" in said and "match PyTorch" in said
+    assert not (out / "policy.onnx").exists()
+    run = Run.open(sdir)
+    env = rsl_ppo.make_env(run, 1, 3, threads=1)
+    model = rsl_distill.load_actor(run, env)
+    jit = torch.jit.load(str(out / "policy.pt"))
+    obs = env.get_observations()
+    for _ in range(4):
+        with torch.inference_mode():
+            ref = model(obs)
+            got = jit(torch.cat([obs[g] for g in model.obs_groups], -1))
+        torch.testing.assert_close(got, ref)
+        obs, *_ = env.step(ref)
+    # the same input twice: the kept state changes the second action; reset() clears it
+    x = torch.cat([obs[g] for g in model.obs_groups], -1)
+    jit.reset()
+    first, second = jit(x), jit(x)
+    assert not torch.allclose(first, second)
+    jit.reset()
+    torch.testing.assert_close(jit(x), first)
+    env.close()

@@ -220,7 +220,7 @@ class PointRNNModel(RNNModel):
         if len(groups) < 1:
             raise ValueError("PointRNNModel needs the point group first in its obs groups")
         point_dim, num_sources, features, normalize, pooling, centre, goal_rot = self._point_cfg
-        width = obs[groups[0]].shape[-1]
+        width = self._point_width = obs[groups[0]].shape[-1]
         if width % point_dim:
             raise ValueError(
                 f"point group '{groups[0]}' has {width} values, not a multiple of point_dim "
@@ -235,6 +235,7 @@ class PointRNNModel(RNNModel):
             d, k = self.encoder.out_dim, obs[self.pose_label_group].shape[-1]
             self.pose_head = nn.Sequential(nn.Linear(d, d), nn.ReLU(), nn.Linear(d, k))
         rest = sum(obs[g].shape[-1] for g in groups[1:])
+        self._input_width = width + rest  # the concatenated groups an exported model reads
         self.proprio_normalizer = (
             EmpiricalNormalization(rest) if self._proprio_normalization and rest else nn.Identity()
         )
@@ -264,6 +265,126 @@ class PointRNNModel(RNNModel):
         if self._proprio_normalization and len(self.obs_groups) > 1:
             rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
             self.proprio_normalizer.update(rest)
+
+    def as_jit(self) -> nn.Module:
+        """The student for TorchScript: ``forward(obs [1, D]) -> actions [1, A]``, the recurrent
+        state kept inside, ``reset()`` clears it (rsl_rl's exported-model interface). ``obs``
+        is the groups the student reads, concatenated in its order (points first).
+
+        rsl_rl's own ``as_jit`` copies only the RNN and the MLP head, not this class's point
+        network, and the point network's reshapes by point and batched eigendecomposition do
+        not compile under ``torch.jit.script``: the stateless step (:class:`_PointStep`) is
+        traced for one world, and the small stateful wrapper around it is scripted."""
+        step = _PointStep(self)
+        lstm = step.rnn_type == "lstm"
+        with torch.no_grad():
+            traced = torch.jit.trace(step, step.dummy_inputs(), check_trace=False)
+        return (_JitPointLSTM if lstm else _JitPointGRU)(traced, step.rnn.num_layers,
+                                                         step.rnn.hidden_size)  # fmt: skip
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:
+        """The student for ONNX, stateless as rsl_rl's recurrent ONNX models: inputs ``obs``,
+        ``h_in`` (and ``c_in`` for an LSTM), outputs ``actions``, ``h_out`` (``c_out``).
+
+        ONNX has no eigendecomposition operator, so a student whose point network estimates
+        the goal's rotation from principal axes (``point_goal_rotation``) has no ONNX form:
+        ``NotImplementedError`` says so (its TorchScript export, :meth:`as_jit`, has)."""
+        if self.encoder.goal_rotation:
+            raise NotImplementedError(
+                "this student's point network estimates the goal's rotation from principal axes "
+                "(point_goal_rotation), an eigendecomposition that ONNX has no operator for: "
+                "only its TorchScript form can be written"
+            )
+        return _PointStep(self)
+
+
+class _PointStep(nn.Module):
+    """One stateless step of a :class:`PointRNNModel`, for export: copies of its point network,
+    proprioception normaliser, RNN and MLP head; ``forward(obs, h_in[, c_in])`` returns the
+    deterministic actions and the next state. ``obs`` [N, D] is the point group's P·C values,
+    then the other groups'; the state is [layers, N, hidden]."""
+
+    is_recurrent = True
+
+    def __init__(self, model: PointRNNModel) -> None:
+        import copy
+
+        super().__init__()
+        self.encoder = copy.deepcopy(model.encoder).cpu().eval()
+        self.proprio_normalizer = copy.deepcopy(model.proprio_normalizer).cpu().eval()
+        self.rnn = copy.deepcopy(model.rnn.rnn).cpu()
+        self.mlp = copy.deepcopy(model.mlp).cpu().eval()
+        self.deterministic_output = (model.distribution.as_deterministic_output_module()
+                                     if model.distribution is not None else nn.Identity())  # fmt: skip
+        self.rnn_type = "lstm" if isinstance(self.rnn, nn.LSTM) else "gru"
+        self.point_width = int(model._point_width)
+        self.input_size = int(model._input_width)
+
+    def forward(self, obs: torch.Tensor, h_in: torch.Tensor, c_in: torch.Tensor | None = None):
+        feat = self.encoder(obs[:, : self.point_width])
+        if self.input_size > self.point_width:
+            feat = torch.cat((feat, self.proprio_normalizer(obs[:, self.point_width :])), -1)
+        if self.rnn_type == "lstm":
+            y, (h, c) = self.rnn(feat.unsqueeze(0), (h_in, c_in))
+            return self.deterministic_output(self.mlp(y.squeeze(0))), h, c
+        y, h = self.rnn(feat.unsqueeze(0), h_in)
+        return self.deterministic_output(self.mlp(y.squeeze(0))), h
+
+    def dummy_inputs(self) -> tuple[torch.Tensor, ...]:
+        """One world's inputs: zero observations and state."""
+        h = torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size)
+        obs = torch.zeros(1, self.input_size)
+        return (obs, h, h.clone()) if self.rnn_type == "lstm" else (obs, h)
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:  # rsl_rl's ONNX interface
+        return self.dummy_inputs()
+
+    @property
+    def input_names(self) -> list[str]:
+        return ["obs", "h_in", "c_in"] if self.rnn_type == "lstm" else ["obs", "h_in"]
+
+    @property
+    def output_names(self) -> list[str]:
+        return ["actions", "h_out", "c_out"] if self.rnn_type == "lstm" else ["actions", "h_out"]
+
+
+class _JitPointGRU(nn.Module):
+    """A traced :class:`_PointStep` (GRU) with its state kept inside, for one world."""
+
+    def __init__(self, step, layers: int, hidden: int) -> None:
+        super().__init__()
+        self.step = step
+        self.register_buffer("hidden_state", torch.zeros(layers, 1, hidden))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out, h = self.step(x, self.hidden_state)
+        self.hidden_state[:] = h
+        return out
+
+    @torch.jit.export
+    def reset(self) -> None:
+        self.hidden_state[:] = 0.0
+
+
+class _JitPointLSTM(nn.Module):
+    """A traced :class:`_PointStep` (LSTM) with its state kept inside, for one world."""
+
+    def __init__(self, step, layers: int, hidden: int) -> None:
+        super().__init__()
+        self.step = step
+        self.register_buffer("hidden_state", torch.zeros(layers, 1, hidden))
+        self.register_buffer("cell_state", torch.zeros(layers, 1, hidden))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out, h, c = self.step(x, self.hidden_state, self.cell_state)
+        self.hidden_state[:] = h
+        self.cell_state[:] = c
+        return out
+
+    @torch.jit.export
+    def reset(self) -> None:
+        self.hidden_state[:] = 0.0
+        self.cell_state[:] = 0.0
 
 
 # ------------------------------------------------------------------ the teacher's labels

@@ -1,8 +1,11 @@
 """``dexrl export RUN``: an rsl_rl actor as TorchScript and ONNX, checked against PyTorch.
 
 rsl_rl's models provide ``as_jit`` / ``as_onnx`` (recurrent state kept inside the TorchScript
-module, passed explicitly through ONNX); this module writes both and rolls the env with the
-three to check that they give the same actions.
+module, passed explicitly through ONNX), and so does the point-cloud student
+(:class:`dexrl.learners.point_student.PointRNNModel`); this module writes both and rolls the
+env with the three to check that they give the same actions. A student whose point network
+needs an eigendecomposition (``point_goal_rotation``) has no ONNX form: only its TorchScript
+is written, and the message says why.
 """
 
 from __future__ import annotations
@@ -25,12 +28,6 @@ def export_main(run, out_dir: Path, argv: list[str]) -> int:
     p.add_argument("--out", default=None, help="folder (default: RUN/export)")
     p.add_argument("--no-check", action="store_true", help="skip the equivalence check")
     args = p.parse_args(argv)
-    if getattr(run.cfg.learner, "point_group", ""):  # rsl_rl's exporters skip its PointNet
-        print(f"dexrl export: '{run.dir}' is a point-cloud student (point_group "
-              f"'{run.cfg.learner.point_group}'); rsl_rl's TorchScript and ONNX exporters take "
-              "only its recurrent part, so it cannot be exported yet (export an rsl-ppo actor "
-              "or a state student)", file=sys.stderr)  # fmt: skip
-        return 2
     try:
         env = rsl_ppo.make_env(run, 1, 42, threads=1)
         model = run.learner_module().load_actor(run, env)
@@ -43,13 +40,22 @@ def export_main(run, out_dir: Path, argv: list[str]) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.jit.script(model.as_jit().cpu().eval()).save(str(jit_path))
-        onnx_model = model.as_onnx(verbose=False).cpu().eval()
-        torch.onnx.export(
-            onnx_model, onnx_model.get_dummy_inputs(), str(onnx_path), export_params=True,
-            opset_version=18, input_names=onnx_model.input_names,
-            output_names=onnx_model.output_names, dynamo=False,
-        )  # fmt: skip
-    print(f"dexrl: wrote {jit_path} and {onnx_path}")
+        try:
+            onnx_model = model.as_onnx(verbose=False).cpu().eval()
+        except NotImplementedError as e:  # a point student's eigendecomposition (point_student)
+            onnx_model, why = None, str(e)
+        if onnx_model is not None:
+            torch.onnx.export(
+                onnx_model, onnx_model.get_dummy_inputs(), str(onnx_path), export_params=True,
+                opset_version=18, input_names=onnx_model.input_names,
+                output_names=onnx_model.output_names, dynamo=False,
+            )  # fmt: skip
+    if onnx_model is None:
+        onnx_path.unlink(missing_ok=True)  # never leave an earlier export beside this one
+        print(f"dexrl: wrote {jit_path}; no ONNX: {why}")
+        onnx_path = None
+    else:
+        print(f"dexrl: wrote {jit_path} and {onnx_path}")
     if not args.no_check:
         err = check_export(env, model, jit_path, onnx_path)
         print(f"dexrl: exported policies match PyTorch (max |Δaction| {err:.2e})")
@@ -57,21 +63,23 @@ def export_main(run, out_dir: Path, argv: list[str]) -> int:
     return 0
 
 
-def check_export(env, model, jit_path: Path, onnx_path: Path, steps: int = 20) -> float:
+def check_export(env, model, jit_path: Path, onnx_path: Path | None, steps: int = 20) -> float:
     """Roll ``env`` with ``model``; TorchScript and ONNX must give the same actions.
 
-    ONNX is run with onnxruntime when installed; otherwise the graph is checked by
-    ``onnx.checker``. Returns the largest absolute action difference.
+    ONNX (``onnx_path``; ``None``: none was written) is run with onnxruntime when installed;
+    otherwise the graph is checked by ``onnx.checker``. Returns the largest absolute action difference.
     """
     import onnx
 
-    onnx.checker.check_model(onnx.load(str(onnx_path)))
-    try:
-        import onnxruntime as ort
+    sess = None
+    if onnx_path is not None:
+        onnx.checker.check_model(onnx.load(str(onnx_path)))
+        try:
+            import onnxruntime as ort
 
-        sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-    except ImportError:
-        sess = None
+            sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+        except ImportError:
+            pass
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         jit = torch.jit.load(str(jit_path))
