@@ -248,7 +248,10 @@ class PointRNNModel(RNNModel):
             self._pose_io = (self.pose_head(feat), obs[self.pose_label_group].to(feat.dtype))
         if len(self.obs_groups) == 1:
             return feat
-        rest = torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1)
+        return self.join_proprio(feat, torch.cat([obs[g] for g in self.obs_groups[1:]], dim=-1))
+
+    def join_proprio(self, feat: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
+        """The RNN's input: the point feature, then the other groups ``rest`` normalised."""
         return torch.cat((feat, self.proprio_normalizer(rest)), -1)
 
     def pose_loss(self) -> torch.Tensor | None:
@@ -276,11 +279,10 @@ class PointRNNModel(RNNModel):
         not compile under ``torch.jit.script``: the stateless step (:class:`_PointStep`) is
         traced for one world, and the small stateful wrapper around it is scripted."""
         step = _PointStep(self)
-        lstm = step.rnn_type == "lstm"
         with torch.no_grad():
-            traced = torch.jit.trace(step, step.dummy_inputs(), check_trace=False)
-        return (_JitPointLSTM if lstm else _JitPointGRU)(traced, step.rnn.num_layers,
-                                                         step.rnn.hidden_size)  # fmt: skip
+            traced = torch.jit.trace(step, step.get_dummy_inputs(), check_trace=False)
+        wrapper = _JitPointLSTM if step.rnn_type == "lstm" else _JitPointGRU
+        return wrapper(traced, step.rnn.num_layers, step.rnn.hidden_size)
 
     def as_onnx(self, verbose: bool = False) -> nn.Module:
         """The student for ONNX, stateless as rsl_rl's recurrent ONNX models: inputs ``obs``,
@@ -299,21 +301,18 @@ class PointRNNModel(RNNModel):
 
 
 class _PointStep(nn.Module):
-    """One stateless step of a :class:`PointRNNModel`, for export: copies of its point network,
-    proprioception normaliser, RNN and MLP head; ``forward(obs, h_in[, c_in])`` returns the
-    deterministic actions and the next state. ``obs`` [N, D] is the point group's P·C values,
-    then the other groups'; the state is [layers, N, hidden]."""
-
-    is_recurrent = True
+    """One stateless step of a :class:`PointRNNModel`, for export: a copy of the model (its
+    point network, normalisers, RNN and MLP head; its pose head does not act);
+    ``forward(obs, h_in[, c_in])`` returns the deterministic actions and the next state.
+    ``obs`` [N, D] is the point group's P·C values, then the other groups'; the state is
+    [layers, N, hidden]."""
 
     def __init__(self, model: PointRNNModel) -> None:
         import copy
 
         super().__init__()
-        self.encoder = copy.deepcopy(model.encoder).cpu().eval()
-        self.proprio_normalizer = copy.deepcopy(model.proprio_normalizer).cpu().eval()
-        self.rnn = copy.deepcopy(model.rnn.rnn).cpu()
-        self.mlp = copy.deepcopy(model.mlp).cpu().eval()
+        self.model = copy.deepcopy(model).cpu().eval()
+        self.rnn = self.model.rnn.rnn  # the torch module, without rsl_rl's state-keeping wrapper
         self.deterministic_output = (model.distribution.as_deterministic_output_module()
                                      if model.distribution is not None else nn.Identity())  # fmt: skip
         self.rnn_type = "lstm" if isinstance(self.rnn, nn.LSTM) else "gru"
@@ -321,23 +320,20 @@ class _PointStep(nn.Module):
         self.input_size = int(model._input_width)
 
     def forward(self, obs: torch.Tensor, h_in: torch.Tensor, c_in: torch.Tensor | None = None):
-        feat = self.encoder(obs[:, : self.point_width])
+        feat = self.model.encoder(obs[:, : self.point_width])
         if self.input_size > self.point_width:
-            feat = torch.cat((feat, self.proprio_normalizer(obs[:, self.point_width :])), -1)
+            feat = self.model.join_proprio(feat, obs[:, self.point_width :])
         if self.rnn_type == "lstm":
             y, (h, c) = self.rnn(feat.unsqueeze(0), (h_in, c_in))
-            return self.deterministic_output(self.mlp(y.squeeze(0))), h, c
+            return self.deterministic_output(self.model.mlp(y.squeeze(0))), h, c
         y, h = self.rnn(feat.unsqueeze(0), h_in)
-        return self.deterministic_output(self.mlp(y.squeeze(0))), h
+        return self.deterministic_output(self.model.mlp(y.squeeze(0))), h
 
-    def dummy_inputs(self) -> tuple[torch.Tensor, ...]:
-        """One world's inputs: zero observations and state."""
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:
+        """One world's inputs, zero observations and state (also rsl_rl's ONNX interface)."""
         h = torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size)
         obs = torch.zeros(1, self.input_size)
         return (obs, h, h.clone()) if self.rnn_type == "lstm" else (obs, h)
-
-    def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:  # rsl_rl's ONNX interface
-        return self.dummy_inputs()
 
     @property
     def input_names(self) -> list[str]:
