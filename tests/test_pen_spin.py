@@ -548,3 +548,34 @@ def test_pen_mass_scale_draws_each_worlds_pen_mass_at_reset():
         touch[scale] = float(e.task.last_state.touch[0].sum())
         e.close()
     assert touch[3.0] > touch[1.0], touch
+
+
+def test_pen_quat_noise_turns_the_policys_pen_pose_only():
+    """pen_quat_noise turns the policy's pen quaternion by a fresh random rotation per world
+    and step (angle ~ N(0, σ)); the critic gets the true one; the noise off leaves it exact;
+    a negative value is refused."""
+    from dexrl.tasks.pen_spin import PenSpinConfig
+    from dexrl.tasks.rotations import quat_angle
+
+    with pytest.raises(ValueError, match="pen_quat_noise"):
+        PenSpinConfig(pen_quat_noise=-0.1)
+    probe = _env(1)
+    nj = len(probe.hand.joints)
+    probe.close()
+    for sigma in (0.0, 0.5):
+        e = _env(512, pen_quat_noise=sigma)
+        e.seed(0)
+        obs = e.reset()
+        true = e.state().pen_quat
+        seen = obs["policy"][:, nj : nj + 4]
+        err = quat_angle(seen, true)
+        np.testing.assert_allclose(seen.norm(dim=-1).numpy(), 1.0, atol=1e-5)
+        if sigma == 0:
+            assert float(err.max()) < 1e-4
+            assert obs["critic"].shape[1] == obs["policy"].shape[1] + 11
+        else:  # E|N(0, σ)| = σ·√(2/π) ≈ 0.40
+            assert abs(float(err.mean()) - sigma * math.sqrt(2 / math.pi)) < 0.05
+            np.testing.assert_allclose(obs["critic"][:, -4:].numpy(), true.numpy(), atol=1e-6)
+            again = e.step(torch.zeros(512, e.num_actions))[0]["policy"][:, nj : nj + 4]
+            assert float((again - seen).abs().max()) > 0.1  # a fresh draw every step
+        e.close()

@@ -25,8 +25,9 @@ so does a success: rotation ≥ ``success_angle`` forwards with the pen upright 
 
 Observation ``policy``: hand joint positions, pen quaternion, the 8 touch values as
 log(1 + N) (``touch=False`` drops them: the no-touch baseline), with ``clock_hz`` > 0 a clock
-(episode progress and sin/cos of a ``clock_hz`` rhythm; not in the paper's observation).
-``critic`` adds privileged state. Action: the actuators named in ``actuators`` (default
+(episode progress and sin/cos of a ``clock_hz`` rhythm; not in the paper's observation);
+with ``pen_quat_noise`` > 0 the pen quaternion is a noisy estimate (a fresh random turn each
+step). ``critic`` adds privileged state (and then the true quaternion). Action: the actuators named in ``actuators`` (default
 :data:`KEY_ACTUATORS`) in [−1, 1], absolute joint targets over their whole ctrlrange with 0 at
 the grasp (−1 → the range's low end, +1 → its high end, linear on each side); the others hold
 the grasp. Episodes last 1000 steps and end early on a drop or a success.
@@ -298,6 +299,8 @@ class PenSpinTask:
             + [adr(t, 1) for t in TOUCH_NAMES]
             + [adr(f"contact_{f}", 4 * CONTACT_SLOTS) for f in FINGERS]), torch.long)  # fmt: skip
         self.third = cfg.scene.pen_half_length / 3
+        self._gen: torch.Generator | None = None
+        """The env's generator (from the last reset), drawing the observation noise."""
         palm_pos, palm_rot = palm_frame(model, hand.palm_site)
         self.palm_pos, self.palm_rot = tensor(palm_pos), tensor(palm_rot)
         qpos0, ctrl0 = settled_start(model, grasp, cfg.scene)
@@ -343,6 +346,7 @@ class PenSpinTask:
         """The settled grasp, the pen slid U(−init_noise, init_noise) m along its axis and
         turned U(−π, π) about it; per-world counters cleared."""
         k, dev = ids.numel(), self.device
+        self._gen = generator
         qpos = self.start_qpos.repeat(k, 1)
         u = torch.rand((k, 2), generator=generator, device=dev, dtype=torch.float64) * 2 - 1
         a = self.pen_qadr
@@ -428,7 +432,7 @@ class PenSpinTask:
         0). ``critic``: policy + pen position (palm frame), pen velocities, rotation so far
         and episode progress."""
         progress = self.episode_steps.float() / self.cfg.max_episode_steps
-        parts = [st.joint_pos, st.pen_quat]
+        parts = [st.joint_pos, self._noisy_quat(st.pen_quat)]
         if self.cfg.touch:
             parts.append(torch.log1p(st.touch))
         if self.cfg.clock_hz > 0:
@@ -438,7 +442,22 @@ class PenSpinTask:
         offset = (st.pen_pos - self.start_pos) @ self.palm_rot  # palm frame
         critic = torch.cat((policy, offset, st.pen_linvel, 0.1 * st.pen_angvel,
                             self.rotation[:, None], progress[:, None]), -1)  # fmt: skip
+        if self.cfg.pen_quat_noise > 0:  # the critic's pen pose is the true one
+            critic = torch.cat((critic, st.pen_quat), -1)
         return {"policy": policy, "critic": critic}
+
+    def _noisy_quat(self, quat: torch.Tensor) -> torch.Tensor:
+        """``quat`` [N, 4] turned by a random rotation per world (axis uniform, angle
+        N(0, ``pen_quat_noise``)); ``quat`` itself when the noise is off."""
+        sigma = self.cfg.pen_quat_noise
+        if sigma == 0:
+            return quat
+        n = quat.shape[0]
+        axis = torch.randn((n, 3), generator=self._gen, device=quat.device)
+        axis = axis / torch.linalg.vector_norm(axis, dim=-1, keepdim=True).clamp_min(1e-9)
+        half = 0.5 * sigma * torch.randn((n, 1), generator=self._gen, device=quat.device)
+        turn = torch.cat((torch.cos(half), torch.sin(half) * axis), -1).to(quat.dtype)
+        return quat_mul(turn, quat)
 
     def info(self, st: PenSpinState) -> dict[str, torch.Tensor]:
         """Per-world Gymnasium info entries. The adapters add the terms and the metrics, and a

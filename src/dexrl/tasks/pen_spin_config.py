@@ -163,6 +163,11 @@ class PenSpinConfig:
     """At reset each world's pen mass (and inertia) is its nominal ``scene.pen_mass`` × U(lo,
     hi), re-drawn per world and episode (domain randomisation; (1, 1): off, the paper's). The
     policy observes no mass: only touch forces tell a heavier pen from a light one."""
+    pen_quat_noise: float = 0.0
+    """Observation noise on the pen's pose (rad; 0: off, the paper's): at every step the
+    policy's pen quaternion is the true one turned by a fresh random rotation, its axis
+    uniform and its angle N(0, pen_quat_noise) — a pose estimate as from a camera, which touch
+    must then complement. The critic reads the true quaternion."""
     clock_hz: float = 0.0
     """0 (the paper's observation): no clock. > 0: append the episode progress step/max_steps
     (which tells the policy the reward phase) and sin/cos(2π · clock_hz · t)."""
@@ -216,8 +221,9 @@ class PenSpinConfig:
         if set(self.weights) != set(REWARD_TERMS):
             raise ValueError(f"weights must name exactly the terms {list(REWARD_TERMS)}, "
                              f"got {list(self.weights)}")  # fmt: skip
-        if self.clock_hz < 0 or self.init_noise < 0:
-            raise ValueError("clock_hz and init_noise must be >= 0")
+        for name in ("clock_hz", "init_noise", "pen_quat_noise"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"PenSpinConfig.{name} must be >= 0, got {getattr(self, name)}")
         scale = tuple(float(x) for x in self.pen_mass_scale)
         if len(scale) != 2 or not 0 < scale[0] <= scale[1]:
             raise ValueError(f"pen_mass_scale must be (lo, hi) with 0 < lo <= hi, got "
