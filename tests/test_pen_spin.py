@@ -555,7 +555,7 @@ def test_pen_quat_noise_turns_the_policys_pen_pose_only():
     and step (angle ~ N(0, σ)); the critic gets the true one; the noise off leaves it exact;
     a negative value is refused."""
     from dexrl.tasks.pen_spin import PenSpinConfig
-    from dexrl.tasks.rotations import quat_angle
+    from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul
 
     with pytest.raises(ValueError, match="pen_quat_noise"):
         PenSpinConfig(pen_quat_noise=-0.1)
@@ -576,6 +576,9 @@ def test_pen_quat_noise_turns_the_policys_pen_pose_only():
         else:  # E|N(0, σ)| = σ·√(2/π) ≈ 0.40
             assert abs(float(err.mean()) - sigma * math.sqrt(2 / math.pi)) < 0.05
             np.testing.assert_allclose(obs["critic"][:, -4:].numpy(), true.numpy(), atol=1e-6)
+            # a fresh draw every step: the noise's turn (seen ⊗ true⁻¹) is not the reset's
             again = e.step(torch.zeros(512, e.num_actions))[0]["policy"][:, nj : nj + 4]
-            assert float((again - seen).abs().max()) > 0.1  # a fresh draw every step
+            turn0 = quat_mul(seen, quat_conj(true))
+            turn1 = quat_mul(again, quat_conj(e.state().pen_quat))
+            assert float(quat_angle(turn0, turn1).median()) > 0.2
         e.close()

@@ -27,10 +27,10 @@ Observation ``policy``: hand joint positions, pen quaternion, the 8 touch values
 log(1 + N) (``touch=False`` drops them: the no-touch baseline), with ``clock_hz`` > 0 a clock
 (episode progress and sin/cos of a ``clock_hz`` rhythm; not in the paper's observation);
 with ``pen_quat_noise`` > 0 the pen quaternion is a noisy estimate (a fresh random turn each
-step). ``critic`` adds privileged state (and then the true quaternion). Action: the actuators named in ``actuators`` (default
-:data:`KEY_ACTUATORS`) in [−1, 1], absolute joint targets over their whole ctrlrange with 0 at
-the grasp (−1 → the range's low end, +1 → its high end, linear on each side); the others hold
-the grasp. Episodes last 1000 steps and end early on a drop or a success.
+step). ``critic`` adds privileged state (and then the true quaternion). Action: the
+actuators named in ``actuators`` (default :data:`KEY_ACTUATORS`) in [−1, 1], absolute joint
+targets over their whole ctrlrange with 0 at the grasp (−1 → the range's low end, +1 → its
+high end, linear on each side); the others hold the grasp. Episodes last 1000 steps and end early on a drop or a success.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ from dexrl.tasks.pen_spin_scene import (  # noqa: F401 - the task's public names
     pen_spin_scene,
     settled_start,
 )
-from dexrl.tasks.rotations import quat_mul
+from dexrl.tasks.rotations import axis_angle_quat, quat_mul
 
 # ---------------------------------------------------------------------------------- maths
 _CONSTANTS = {"bonus": BONUS, "zsign": (1.0, -1.0, 1.0, -1.0)}
@@ -428,9 +428,10 @@ class PenSpinTask:
         return StepResult(terms, terminated, truncated, reason, metrics)
 
     def observe(self, st: PenSpinState) -> dict[str, torch.Tensor]:
-        """``policy``: joints, pen quat, log1p(touch) (with ``touch``), clock (``clock_hz`` >
-        0). ``critic``: policy + pen position (palm frame), pen velocities, rotation so far
-        and episode progress."""
+        """``policy``: joints, pen quat (noisy with ``pen_quat_noise`` > 0), log1p(touch)
+        (with ``touch``), clock (``clock_hz`` > 0). ``critic``: policy + pen position (palm
+        frame), pen velocities, rotation so far and episode progress, then the true pen quat
+        when the policy's is noisy."""
         progress = self.episode_steps.float() / self.cfg.max_episode_steps
         parts = [st.joint_pos, self._noisy_quat(st.pen_quat)]
         if self.cfg.touch:
@@ -454,10 +455,8 @@ class PenSpinTask:
             return quat
         n = quat.shape[0]
         axis = torch.randn((n, 3), generator=self._gen, device=quat.device)
-        axis = axis / torch.linalg.vector_norm(axis, dim=-1, keepdim=True).clamp_min(1e-9)
-        half = 0.5 * sigma * torch.randn((n, 1), generator=self._gen, device=quat.device)
-        turn = torch.cat((torch.cos(half), torch.sin(half) * axis), -1).to(quat.dtype)
-        return quat_mul(turn, quat)
+        angle = sigma * torch.randn(n, generator=self._gen, device=quat.device)
+        return quat_mul(axis_angle_quat(axis, angle).to(quat.dtype), quat)
 
     def info(self, st: PenSpinState) -> dict[str, torch.Tensor]:
         """Per-world Gymnasium info entries. The adapters add the terms and the metrics, and a

@@ -63,6 +63,14 @@ def random_quat(
     return q * torch.where(q[:, :1] < 0, -1.0, 1.0).to(dtype)
 
 
+def axis_angle_quat(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """Quaternions [n, 4] (wxyz) of turns by ``angle`` [n] (rad) about ``axis`` [n, 3] (any
+    length: normalised here)."""
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+    half = (angle / 2)[:, None]
+    return torch.cat((torch.cos(half), torch.sin(half) * axis), -1)
+
+
 def turned_quat(
     current: torch.Tensor, lo: float, hi: float, generator: torch.Generator
 ) -> torch.Tensor:
@@ -71,6 +79,4 @@ def turned_quat(
     n, dev = current.shape[0], current.device
     angle = lo + (hi - lo) * torch.rand(n, generator=generator, device=dev)
     axis = torch.randn((n, 3), generator=generator, device=dev)
-    axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
-    turn = torch.cat((torch.cos(angle / 2)[:, None], torch.sin(angle / 2)[:, None] * axis), -1)
-    return quat_mul(turn, current)
+    return quat_mul(axis_angle_quat(axis, angle), current)
