@@ -30,7 +30,8 @@ with ``pen_quat_noise`` > 0 the pen quaternion is a noisy estimate (a fresh rand
 step). ``critic`` adds privileged state (and then the true quaternion). Action: the
 actuators named in ``actuators`` (default :data:`KEY_ACTUATORS`) in [−1, 1], absolute joint
 targets over their whole ctrlrange with 0 at the grasp (−1 → the range's low end, +1 → its
-high end, linear on each side); the others hold the grasp. Episodes last 1000 steps and end early on a drop or a success.
+high end, linear on each side); the others hold the grasp. Episodes last 1000 steps and end
+early on a drop or a success.
 """
 
 from __future__ import annotations
