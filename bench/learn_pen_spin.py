@@ -2,14 +2,15 @@
 
     python bench/learn_pen_spin.py --baselines-only --episodes 10   # the scripted, searched,
                                                                     # random and zero rows only
+    python bench/learn_pen_spin.py --baselines-only --set init_noise=0.005   # the former start
 
 The paper trains ≥ 200k steps with n_steps 8192 (``--preset paper``). This CPU benchmark
 defaults to ``--preset cpu`` (``dexrl.learners.sb3_ppo.PRESETS`` and
 ``dexrl.tasks.pen_spin.PRESETS``: trial PS7's recipe, 8 worlds × 256 steps per update,
 exploration std fixed at 0.1 (PS12), VecNormalize, the task's 0.5 Hz clock, twist progress
-weighted 50) and a fixed budget per run (``--timesteps``, default 1 M steps: 36–44 minutes of
-one thread in the fixed-std bench, two trainings on a 2-core machine; its runs first
-succeeded at 625–911 k steps).
+weighted 50) and a fixed budget per run (``--timesteps``, default 1 M steps: 40–46 minutes of
+one thread, two trainings on a 2-core machine). On the default start (the pen slid ±1.5 cm
+along its axis, trials PS25–PS27) the full runs first succeeded at 416–754 k steps.
 Rows: the scripted phase-timed gait, the searched open-loop gait (a reference), the random
 policy, then PPO (full), PPO (sparse reward) and PPO (no touch), each trained with every
 ``--train-seeds`` seed. Every run is evaluated with the same protocol (3 evaluation seeds ×
@@ -74,13 +75,15 @@ def main() -> int:
     if a.baselines_only:
         t = time.time()
         cfg = ev.EvalConfig(episodes=a.episodes)
+        task_cfg = pen_spin_cli.perturbed(registry.preset(TASK, a.preset), a.set)
         results = {}
         for name in (*ev.BASELINES, "zero"):
             results[name] = ev.evaluate(
-                lambda n: registry.make_env(TASK, n, a.hand, preset_name=a.preset, nthread=1),
+                lambda n: registry.make_env(TASK, n, a.hand, task_cfg, nthread=1),
                 lambda env, seed, name=name: ev.baseline(name, env, seed), cfg)  # fmt: skip
-        print(f"{a.hand}, task preset {a.preset}: {len(cfg.seeds)} seeds × {a.episodes} "
-              f"episodes per row, {time.time() - t:.0f} s")  # fmt: skip
+        changed = f", {', '.join(a.set)}" if a.set else ""
+        print(f"{a.hand}, task preset {a.preset}{changed}: {len(cfg.seeds)} seeds × "
+              f"{a.episodes} episodes per row, {time.time() - t:.0f} s")  # fmt: skip
         print(ev.to_markdown(results))
         return 0
     stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -20,7 +20,7 @@ import dexrl  # noqa: F401 - registers the Gymnasium ids
 from dexrl import registry
 from dexrl.eval import pen_spin as ev
 from dexrl.tasks import pen_spin as task
-from dexrl.tasks.rotations import quat_mul
+from dexrl.tasks.rotations import quat_angle, quat_mul
 
 ENV_ID = "dexrl/PenSpin-v0"
 HAND = "shadow-like"
@@ -162,6 +162,27 @@ def test_rotation_accumulated_per_world(env):
     t.sample_reset(torch.tensor([1]), e.generator)
     np.testing.assert_allclose(t.rotation.numpy(), [4.0, 0.0, 0.0], atol=1e-4)
     assert t.episode_steps.tolist() == [8, 0, 8]
+    e.close()
+
+
+def test_the_default_start_slides_the_pen_along_its_axis_and_twists_it():
+    """A reset slides the pen U(−1.5, 1.5) cm (the default ``init_noise``) along its own axis
+    from the settled grasp, off it and nowhere else, and turns it about that axis."""
+    assert task.PenSpinConfig().init_noise == 0.015
+    e = _env(256)
+    t = e.task
+    r = t.sample_reset(torch.arange(256), torch.Generator().manual_seed(0))
+    a = t.pen_qadr
+    axis = task.pen_axis(t.start_qpos[a + 3 : a + 7][None])[0]
+    d = r.qpos[:, a : a + 3] - t.start_qpos[a : a + 3]
+    along = d @ axis
+    np.testing.assert_allclose(d.numpy(), (along[:, None] * axis).numpy(), atol=1e-12)
+    assert float(along.abs().max()) <= 0.015 and float(along.abs().max()) > 0.014
+    assert float(along.min()) < -0.01 and float(along.max()) > 0.01
+    q = r.qpos[:, a + 3 : a + 7]  # still upright: the same axis, turned about it
+    np.testing.assert_allclose(task.pen_axis(q).numpy(), axis.expand(256, 3).numpy(), atol=1e-9)
+    turn = quat_angle(t.start_qpos[a + 3 : a + 7].expand(256, 4), q)
+    assert float(turn.max()) > 3.0 and float(turn.min()) < 0.1  # U(−π, π) about the axis
     e.close()
 
 

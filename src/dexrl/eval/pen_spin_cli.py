@@ -1,5 +1,6 @@
-"""``dexrl eval | plot | play`` for pen-spinning runs and shipped policies (docs/tasks/pen-spin.md
-"Evaluation").
+"""``dexrl eval | plot | play`` for pen-spinning runs and shipped policies.
+
+See docs/tasks/pen-spin.md "Evaluation".
 
 ``dexrl eval RUN`` runs the protocol (:mod:`dexrl.eval.pen_spin`) on rows: the scripted
 phase-timed gait, the searched open-loop gait, the random policy (on the run's hand and task
@@ -158,7 +159,7 @@ def eval_main(target: str, argv: list[str]) -> int:
     p.add_argument("--stochastic", action="store_true", help="sample PPO actions (not the mean)")
     p.add_argument("--threads", type=int, default=1, help="physics threads")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="change every row's task alike, e.g. init_noise=0.015 or "
+                   help="change every row's task alike, e.g. init_noise=0.025 or "
                         "scene.pen_mass=0.03 (a robustness test; tables in RUN/eval/set-...)")  # fmt: skip
     a = p.parse_args(argv)
     if a.episodes < 1:

@@ -76,7 +76,7 @@ from dexrl.tasks.pen_spin_scene import (  # noqa: F401 - the task's public names
     pen_spin_scene,
     settled_start,
 )
-from dexrl.tasks.rotations import axis_angle_quat, quat_mul
+from dexrl.tasks.rotations import axis_angle_quat, quat_mul, yaw_quat
 
 # ---------------------------------------------------------------------------------- maths
 _CONSTANTS = {"bonus": BONUS, "zsign": (1.0, -1.0, 1.0, -1.0)}
@@ -353,8 +353,7 @@ class PenSpinTask:
         a = self.pen_qadr
         axis = pen_axis(self.start_quat[None].double())  # [1, 3]
         qpos[:, a : a + 3] += self.cfg.init_noise * u[:, :1] * axis
-        half = 0.5 * math.pi * u[:, 1]
-        twist = torch.stack((torch.cos(half), 0 * half, 0 * half, torch.sin(half)), -1)
+        twist = yaw_quat(math.pi * u[:, 1])
         qpos[:, a + 3 : a + 7] = quat_mul(self.start_qpos[a + 3 : a + 7].expand(k, 4), twist)
         quat = qpos[:, a + 3 : a + 7].float()
         # out of place: the last StepResult's metrics and state still refer to the old tensors

@@ -156,9 +156,12 @@ class PenSpinConfig:
     ``"a,b"`` is accepted and split."""
     touch: bool = True
     """Include the 8 touch values in the observation (False: the no-touch baseline)."""
-    init_noise: float = 0.005
+    init_noise: float = 0.015
     """At reset the pen slides U(−init_noise, init_noise) m along its axis in the grasp and
-    turns U(−π, π) about it (its pose re-drawn; the grasp is unchanged)."""
+    turns U(−π, π) about it (its pose re-drawn; the grasp is unchanged). ±1.5 cm of the 12 cm
+    pen: wide enough that no open-loop gait twirls it from every start, so that touch (the
+    only pen position the policy senses) decides success; 0.005 was the default of trials
+    PS1–PS24 (docs/tasks/pen-spin.md)."""
     pen_mass_scale: tuple[float, float] = (1.0, 1.0)
     """At reset each world's pen mass (and inertia) is its nominal ``scene.pen_mass`` × U(lo,
     hi), re-drawn per world and episode (domain randomisation; (1, 1): off, the paper's). The

@@ -27,7 +27,7 @@ from dexrl.models.scenes import TARGET_BODY, ReorientSceneConfig, reorient_scene
 from dexrl.tasks.base import Reset, StepResult, check_finite, check_weights, end_reasons
 from dexrl.tasks.reorient import ReorientState, ReorientTask
 from dexrl.tasks.reorient_config import grasp_fraction, target_position  # noqa: F401 - shared
-from dexrl.tasks.rotations import quat_mul, quat_rotate
+from dexrl.tasks.rotations import quat_mul, quat_rotate, yaw_quat
 
 REWARD_TERMS = ("rotate", "linvel", "drift", "wobble", "action", "drop")
 
@@ -141,7 +141,7 @@ def yaw_tilt_quat(yaw: torch.Tensor, tilt: torch.Tensor, tilt_dir: torch.Tensor)
     """q = tilt ⊗ yaw: a turn ``yaw`` about z, then ``tilt`` about the horizontal axis at angle
     ``tilt_dir`` from x ([n] each → [n, 4] wxyz)."""
     z = torch.zeros_like(yaw)
-    q_yaw = torch.stack((torch.cos(yaw / 2), z, z, torch.sin(yaw / 2)), -1)
+    q_yaw = yaw_quat(yaw)
     s = torch.sin(tilt / 2)
     q_tilt = torch.stack(
         (torch.cos(tilt / 2), s * torch.cos(tilt_dir), s * torch.sin(tilt_dir), z), -1

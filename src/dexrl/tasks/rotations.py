@@ -71,6 +71,13 @@ def axis_angle_quat(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     return torch.cat((torch.cos(half), torch.sin(half) * axis), -1)
 
 
+def yaw_quat(angle: torch.Tensor) -> torch.Tensor:
+    """Quaternions [n, 4] (wxyz) of turns by ``angle`` [n] (rad) about z."""
+    axis = torch.zeros((angle.shape[0], 3), dtype=angle.dtype, device=angle.device)
+    axis[:, 2] = 1.0
+    return axis_angle_quat(axis, angle)
+
+
 def turned_quat(
     current: torch.Tensor, lo: float, hi: float, generator: torch.Generator
 ) -> torch.Tensor:

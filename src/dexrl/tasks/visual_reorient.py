@@ -46,6 +46,7 @@ from dexrl.tasks.rotations import (
     quat_mul,
     quat_rotate,
     random_quat,
+    yaw_quat,
 )
 
 REWARD_TERMS = (
@@ -577,9 +578,7 @@ class VisualReorientTask(TargetCurriculum):
             shape = self.shape[ids]
             k = torch.multinomial(self.stable_prob[shape], 1, generator=generator).flatten()
             yaw = 2 * math.pi * rand(n)
-            zero = torch.zeros_like(yaw)
-            q_yaw = torch.stack((torch.cos(yaw / 2), zero, zero, torch.sin(yaw / 2)), -1)
-            quat = quat_mul(q_yaw, self.stable_quat[shape, k])
+            quat = quat_mul(yaw_quat(yaw), self.stable_quat[shape, k])
         v = self.shape_verts[self.shape[ids]] * self.scale[ids, None, None]  # [n, V, 3]
         lowest = quat_rotate(quat[:, None, :].expand(-1, v.shape[1], -1), v)[..., 2].amin(-1)
         self.lowest[ids] = lowest
