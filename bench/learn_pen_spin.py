@@ -138,7 +138,13 @@ def main() -> int:
     ev.write_tables(results, out)
     training = training_table(opened, evaluated)
     (out / "training.md").write_text(training + "\n")
-    print(f"evaluated in {time.time() - t:.0f} s; total {time.time() - t0:.0f} s; tables in {out}")
+    per_run = {v: {r.dir.name: evaluated[r.dir.name] for r in vruns} for v, vruns in opened.items()}
+    baselines = {name: results[name] for name in ev.BASELINES}
+    pen_spin_cli.plot_per_seed(per_run, baselines, out / "per_seed.png")
+    print(
+        f"evaluated in {time.time() - t:.0f} s; total {time.time() - t0:.0f} s; tables and "
+        f"per_seed.png in {out}"
+    )
     print("PPO rows: mean ± std over training seeds of each run's mean over 3 evaluation seeds")
     print(ev.to_markdown(results))
     print("\nThe trainings (from each run's metrics.csv, all its sittings together):\n")

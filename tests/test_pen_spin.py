@@ -186,6 +186,19 @@ def test_the_default_start_slides_the_pen_along_its_axis_and_twists_it():
     e.close()
 
 
+def test_plot_per_seed_draws_one_bar_per_training_run(tmp_path):
+    from dexrl.eval import pen_spin_cli
+
+    res = lambda s, r: {"success": (s, 0.1), "rotation": (r, 0.2)}  # noqa: E731
+    per_run = {"full": {"full-s0": res(1.0, 2.9), "full-s1": res(0.8, 2.7)},
+               "notouch": {"notouch-s0": res(0.0, 0.3)}}  # fmt: skip
+    path = pen_spin_cli.plot_per_seed(per_run, {"random": res(0.0, -1.5)}, tmp_path / "p.png")
+    import matplotlib.image
+
+    h, w, _ = matplotlib.image.imread(path).shape
+    assert w > h > 100
+
+
 # ------------------------------------------------------------------------------- sensors
 def _contact_list_matrix(m, d, hand, half_length):
     """The former per-contact reference: pen–fingertip contacts classed by their point."""

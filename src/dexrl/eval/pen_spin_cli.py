@@ -190,6 +190,7 @@ CURVES = {
     "KL": "train/approx_kl",
     "entropy": "train/entropy_loss",
     "value loss": "train/value_loss",
+    "policy loss": "train/policy_gradient_loss",
     "rotation": "rollout/ep_rotation",
 }
 """Panel → ``metrics.csv`` column of an ``sb3-ppo`` run (x: ``timesteps``)."""
@@ -198,9 +199,46 @@ RSL_CURVES = {
     "KL": None,  # rsl_rl's PPO does not report it
     "entropy": "loss_entropy",
     "value loss": "loss_value",
+    "policy loss": "loss_surrogate",
     "rotation": "final/rotation",
 }
 """The same panels of an ``rsl-ppo`` run (x: ``env_steps``)."""
+
+
+def plot_per_seed(per_run: dict[str, dict[str, dict]], baselines: dict[str, dict],
+                  path: str | Path) -> Path:  # fmt: skip
+    """The paper's per-seed results: for every variant (``per_run``: variant → run name → its
+    protocol result, metric → (mean, std over the evaluation seeds)) one bar per training run,
+    success rate and final rotation side by side, with the ``baselines`` rows (row → result) as
+    dashed lines. Written to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [(v, name) for v, runs in per_run.items() for name in runs]
+    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 0.7 * len(labels) + 3), 3.6))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, key, title in zip(axes, ("success", "rotation"),
+                              ("success rate", "final rotation (rad)"), strict=True):  # fmt: skip
+        for i, (variant, name) in enumerate(labels):
+            mean, std = per_run[variant][name][key]
+            c = colours[list(per_run).index(variant) % len(colours)]
+            ax.bar(i, mean, yerr=std, color=c, capsize=3,
+                   label=variant if name == next(iter(per_run[variant])) else None)  # fmt: skip
+        for j, (row, res) in enumerate(baselines.items()):
+            ax.axhline(res[key][0], ls="--", lw=1, color=colours[(len(per_run) + j) % len(colours)],
+                       label=row)  # fmt: skip
+        ax.set_xticks(range(len(labels)), [n for _, n in labels], rotation=45, ha="right",
+                      fontsize=7)  # fmt: skip
+        ax.set_title(title)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 def plot_main(targets: list[str], argv: list[str]) -> int:
