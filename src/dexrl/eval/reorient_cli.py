@@ -81,7 +81,8 @@ def evaluate_run(target, policy="trained", seeds=(42, 663, 9049), episodes=100, 
                  threads=None, checkpoint=None, target_max_angle=math.pi) -> dict:  # fmt: skip
     """Evaluate a run or shipped policy (or a baseline on its hand/config); results written
     under its ``eval/``. ``target_max_angle`` < π: the reduced near-target task, results named
-    ``<policy>_near<angle>``."""
+    ``<policy>_near<angle>``. A ``checkpoint`` other than the latest names them
+    ``trained@<its file name>`` (``trained@model_300``), so the latest's stay."""
     if not 0 < target_max_angle <= math.pi:
         raise ValueError(f"target_max_angle must be in (0, π], got {target_max_angle}")
     from dexrl.eval import reorient as ev
@@ -113,7 +114,8 @@ def evaluate_run(target, policy="trained", seeds=(42, 663, 9049), episodes=100, 
     result = ev.evaluate(make_env, make_actor, seeds=seeds, episodes=episodes)
     result.update(info)
     near = target_max_angle < math.pi
-    name = f"{policy}_near{target_max_angle:.2f}" if near else policy
+    label = f"{policy}@{Path(checkpoint).stem}" if checkpoint and policy == "trained" else policy
+    name = f"{label}_near{target_max_angle:.2f}" if near else label
     title = f"{run.hand}, {policy} policy, weights.dist={task_cfg.weights['dist']}" + (
         f", near targets (≤ {target_max_angle:.2f} rad; not the paper's protocol)" if near else ""
     )
