@@ -264,6 +264,18 @@ def test_curriculum_window_pools_iterations_and_resumes():
         assert task.curriculum(lucky)["target_max_angle"] == pytest.approx(0.9)  # a new pool
 
 
+def test_curriculum_is_not_judged_until_the_clocks_settle_after_a_reset():
+    cfg = ReorientConfig(target_max_angle=0.8, curriculum_step=0.1, steps_per_target=160)
+    t = ReorientVecEnv(4, "svh-like", cfg, nthread=1).task
+    lucky = {"metrics/targets_reached": 0.5, "metrics/targets_failed": 0.5}
+    for since in (0, 64, 128):  # windows that start within 160 steps of the reset
+        out = t.curriculum(lucky, since_reset=since)
+        assert out["target_max_angle"] == pytest.approx(0.8) and out["targets_reached"] == 0.5
+        assert math.isnan(out["targets_reached_window"])
+    assert t.curriculum(lucky, since_reset=192)["target_max_angle"] == pytest.approx(0.9)
+    assert t.curriculum(lucky)["target_max_angle"] == pytest.approx(1.0)  # no clock: judged
+
+
 def test_keep_easy_target_sampling_keeps_near_targets_while_widening():
     cfg = ReorientConfig(target_max_angle=2.0, curriculum_step=0.1)
     env = ReorientVecEnv(256, "svh-like", cfg, nthread=1)

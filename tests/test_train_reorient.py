@@ -106,6 +106,14 @@ def test_per_target_clocks_are_spread_after_a_resume_too(tmp_path):
         assert float(row["episodes_ended"]) > 0 and float(row["ended_by_timeout"]) > 0
 
 
+def test_the_loop_does_not_judge_the_curriculum_before_the_clocks_settle(run):
+    # a few steps per iteration, 160 per target: every row of this short run is within the
+    # first steps_per_target steps of its (re)start, so none widened the range
+    for row in _rows(run):
+        assert row["targets_reached_window"] == "nan"
+        assert float(row["target_max_angle"]) == pytest.approx(0.8)
+
+
 def test_resume_drops_rows_after_checkpoint(run, tmp_path):
     # a row logged after the last checkpoint (a crash between log and save) is dropped
     import shutil

@@ -135,6 +135,7 @@ def train(run, args, cfg, make_env, build: Callable[..., Algorithm]) -> int:
         # clock at 0 no target can time out in the first steps_per_target steps, the share of
         # targets reached reads high, and the curriculum widened on it (trial R10's resume)
         env.task.desynchronise(env.generator)
+    it0 = it  # the iteration of the reset above (or of the start): the curriculum's clock
     if multi_gpu:
         alg.broadcast_parameters()
     lead = rank == 0
@@ -181,8 +182,9 @@ def train(run, args, cfg, make_env, build: Callable[..., Algorithm]) -> int:
                     row["learning_rate"] = float(alg.learning_rate)
                     row.update(algo.figures())
                     row["time_s"] = t_prev + time.time() - t0
-                    if hasattr(env.task, "curriculum"):
-                        row.update(env.task.curriculum(row))
+                    if hasattr(env.task, "curriculum"):  # judged once the clocks have settled
+                        since = (it - 1 - it0) * cfg.num_steps_per_env
+                        row.update(env.task.curriculum(row, since_reset=since))
                     if not lead:
                         continue
                     metrics.log(row)

@@ -64,13 +64,24 @@ class TargetCurriculum:
         self.steps_on_target[:] = torch.randint(0, self.cfg.steps_per_target, (self.num_envs,),
                                                 generator=generator, device=self.device)  # fmt: skip
 
-    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
+    def curriculum(self, stats: dict[str, float],
+                   since_reset: int | None = None) -> dict[str, float]:  # fmt: skip
         """Called by the learner once per iteration with the iteration's figures; widens the
         target range when enough targets were reached. Returns what to log: the share of the
-        targets that ended (reached, dropped or timed out) that were reached, and the range."""
+        targets that ended (reached, dropped or timed out) that were reached, and the range.
+
+        ``since_reset``: the env steps from the learner's reset of every world (the start or a
+        resume) to this iteration's first step. An iteration that starts within
+        ``steps_per_target`` of it is logged but not judged: just after the reset every world
+        is on a fresh target, so the quick successes of all of them fall in one window, where
+        later only the worlds on a fresh target contribute them, and the share read 0.30–0.48
+        in those first iterations against ~0.2 after (trials R12, R15 and R16 widened on it)."""
         r = stats.get("metrics/targets_reached", 0.0)
         f = stats.get("metrics/targets_failed", 0.0)
         reached = r / (r + f) if r + f > 0 else 0.0
+        if since_reset is not None and since_reset < self.cfg.steps_per_target:
+            return {"targets_reached": reached, "targets_reached_window": float("nan"),
+                    "target_max_angle": self.target_max_angle}  # fmt: skip
         # the criterion: the share over the last curriculum_window iterations at this range
         # (1: this iteration alone), so that the range widens on a trend, not on noise
         window = int(getattr(self.cfg, "curriculum_window", 1))

@@ -207,7 +207,8 @@ class RotateZTask(ReorientTask):
             0, self.max_episode_steps, (self.num_envs,), generator=generator, device=self.device
         )
 
-    def curriculum(self, stats: dict[str, float]) -> dict[str, float]:
+    def curriculum(self, stats: dict[str, float],
+                   since_reset: int | None = None) -> dict[str, float]:  # fmt: skip
         """No curriculum (replaces the reorientation target curriculum)."""
         return {}
 
