@@ -74,8 +74,9 @@ class TargetCurriculum:
         resume) to this iteration's first step. An iteration that starts within
         ``steps_per_target`` of it is logged but not judged: just after the reset every world
         is on a fresh target, so the quick successes of all of them fall in one window, where
-        later only the worlds on a fresh target contribute them, and the share read 0.30–0.48
-        in those first iterations against ~0.2 after (trials R12, R15 and R16 widened on it)."""
+        later only the worlds on a fresh target contribute them, and the share read 0.30–0.53
+        in those first iterations against ~0.2 after (trials R3, R9, R12, R14 and R15 widened
+        on it)."""
         r = stats.get("metrics/targets_reached", 0.0)
         f = stats.get("metrics/targets_failed", 0.0)
         reached = r / (r + f) if r + f > 0 else 0.0
