@@ -269,22 +269,14 @@ def test_eval_near_targets_option(run, capsys):
 
 
 def test_eval_of_an_earlier_checkpoint_is_named_after_it(run):
-    before = (
-        (run / "eval" / "trained.md").read_text()
-        if (run / "eval" / "trained.md").is_file()
-        else None
-    )
+    args = ["--episodes", "1", "--seeds", "1", "--num-envs", "1", "--threads", "1"]
+    assert main(["eval", str(run), *args]) == 0  # the latest checkpoint's results first
+    latest = (run / "eval" / "trained.json").read_text()
     ck = run / "checkpoints" / "model_2.pt"
-    assert main(["eval", str(run), "--checkpoint", str(ck), "--episodes", "1", "--seeds", "1",
-                 "--num-envs", "1", "--threads", "1"]) == 0  # fmt: skip
+    assert main(["eval", str(run), "--checkpoint", str(ck), *args]) == 0
     res = json.loads((run / "eval" / "trained@model_2.json").read_text())
     assert res["all"]["episodes"] == 1 and res["iteration"] == 2  # model_2, not the latest
-    after = (
-        (run / "eval" / "trained.md").read_text()
-        if (run / "eval" / "trained.md").is_file()
-        else None
-    )
-    assert after == before  # the latest checkpoint's results stay
+    assert (run / "eval" / "trained.json").read_text() == latest  # the latest's results stay
 
 
 def test_every_verb_answers_help(capsys):
