@@ -172,6 +172,47 @@ def test_eval_quota_is_unbiased():
     assert s["consecutive_successes"] == 1.5 and s["episode_steps"] == 3.0
 
 
+def test_eval_first_target_angle_per_episode():
+    """Each episode is credited with the angle its own first target had at its reset (the
+    task's stored angle when the episode began, not when it ended), and the bands count
+    the share of first targets reached."""
+    import math
+
+    from dexrl.eval.reorient import ZeroActor, by_first_angle, run_episodes, summarise
+
+    class Env:
+        num_envs, num_actions = 1, 1
+
+        def __init__(self):
+            self.t = 0
+            self.task = type("T", (), {"obj_qadr": 0})()
+            self.task.prev_angle = torch.tensor([0.5])  # the first episode's start
+            self.sim = type("S", (), {"qpos": torch.zeros(1, 7, dtype=torch.float64)})()
+
+        def get_observations(self):
+            return TensorDict({}, batch_size=[1])
+
+        def step(self, a):
+            self.t += 1
+            done = torch.tensor([self.t % 2 == 0])  # 2-step episodes
+            # the progress reference moves during an episode; a reset stores the next start
+            self.task.prev_angle = torch.tensor([9.0 if not done[0] else 0.5 + self.t])
+            ex = {
+                "final_metrics": {"consecutive_successes": torch.tensor([float(self.t < 3)])},
+                "final_episode_length": torch.tensor([2]),
+                "end_reason": torch.tensor([2], dtype=torch.int8),
+            }
+            return TensorDict({}, batch_size=[1]), torch.zeros(1), done, ex
+
+    ep = run_episodes(Env(), ZeroActor(1), 3)
+    assert ep["first_target_angle"].tolist() == [0.5, 2.5, 4.5]
+    bands = summarise(ep)["first_target_by_angle"]
+    assert [b["episodes"] for b in bands] == [1, 0, 1]  # 4.5 rad lies in no band
+    assert bands[0]["reached"] == 1.0 and math.isnan(bands[1]["reached"])
+    assert bands[2]["reached"] == 0.0
+    assert by_first_angle({"first_target_angle": None}) == []
+
+
 def test_step_logger_bookkeeping():
     from dexrl.envs.core import EndReason
     from dexrl.learners.logger import StepLogger

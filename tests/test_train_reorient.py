@@ -76,7 +76,10 @@ def test_resume_eval_plot_export(run, capsys):
     assert res["all"]["episodes"] == 4
     ends = ("drop", "timeout", "finished", "time_limit")
     assert sum(res["all"][f"ended_by_{k}"] for k in ends) == 4
+    bands = res["all"]["first_target_by_angle"]
+    assert len(bands) == 3 and sum(b["episodes"] for b in bands) == 4
     assert (run / "eval" / "trained.md").read_text().count("|") > 10
+    assert "First target reached, by its angle" in (run / "eval" / "trained.md").read_text()
     assert (run / "eval" / "positions_trained.npz").is_file()
     assert main(["eval", str(run), *args, "--policy", "zero"]) == 0
     assert (run / "eval" / "zero.csv").is_file()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -80,16 +81,21 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
     """Roll ``actor`` in ``env`` until ``episodes`` episodes ended → per-episode arrays.
 
     Returns ``consecutive_successes`` [E], ``episode_steps`` [E], ``end_reason`` [E] (int,
-    see :class:`dexrl.envs.core.EndReason`) and ``positions`` [P, 3] (object, palm frame).
+    see :class:`dexrl.envs.core.EndReason`), ``first_target_angle`` [E] (rad: the angle from
+    the cube's start to the episode's first target, where the task keeps it) and
+    ``positions`` [P, 3] (object, palm frame).
     """
     n = env.num_envs
     quota = torch.full((n,), episodes // n, dtype=torch.long)
     quota[: episodes % n] += 1
     count = torch.zeros(n, dtype=torch.long)
-    cs, steps, reason, pos = [], [], [], []
+    cs, steps, reason, pos, first = [], [], [], [], []
     o = env.task.obj_qadr
     actor.reset(None)
     obs = env.get_observations()
+    # the angle to target that the task stores at every reset (its progress term's reference)
+    task_angle = getattr(env.task, "prev_angle", None)
+    start_angle = None if task_angle is None else task_angle.clone()
     t = 0
     while (count < quota).any():
         active = count < quota
@@ -104,6 +110,9 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
             cs.append(ex["final_metrics"]["consecutive_successes"][ended])
             steps.append(ex["final_episode_length"][ended])
             reason.append(ex["end_reason"][ended].long())
+            if start_angle is not None:
+                first.append(start_angle[ended].clone())
+                start_angle[ended] = env.task.prev_angle[ended]  # the next episode's
             count[ended] += 1
         with torch.inference_mode():
             actor.reset(done)
@@ -111,8 +120,30 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
         "consecutive_successes": torch.cat(cs).float().numpy(),
         "episode_steps": torch.cat(steps).float().numpy(),
         "end_reason": torch.cat(reason).numpy(),
+        "first_target_angle": torch.cat(first).float().numpy() if first else None,
         "positions": torch.cat(pos).numpy() if pos else np.zeros((0, 3), np.float32),
     }
+
+
+ANGLE_BANDS = (0.0, math.pi / 3, 2 * math.pi / 3, math.pi)
+"""Bands of the first target's angle (rad) in which the protocol's report counts the share
+of first targets reached: uniform SO(3) targets fall in them 6 %, 33 % and 61 % of the time."""
+
+
+def by_first_angle(ep: dict) -> list[dict]:
+    """Per band of :data:`ANGLE_BANDS`: the episodes whose first target lay in it and the
+    share of those that reached it (one success or more). Empty without the angles."""
+    angle = ep.get("first_target_angle")
+    if angle is None:
+        return []
+    reached = ep["consecutive_successes"] >= 1
+    rows = []
+    for lo, hi in zip(ANGLE_BANDS[:-1], ANGLE_BANDS[1:], strict=True):
+        sel = (angle >= lo) & ((angle < hi) if hi < math.pi else (angle <= hi + 1e-6))
+        k = int(sel.sum())
+        rows.append({"lo": lo, "hi": hi, "episodes": k,
+                     "reached": float(reached[sel].mean()) if k else float("nan")})  # fmt: skip
+    return rows
 
 
 def summarise(ep: dict) -> dict:
@@ -126,6 +157,7 @@ def summarise(ep: dict) -> dict:
         "ended_by_timeout": int((r == 2).sum()),
         "ended_by_finished": int((r == 3).sum()),
         "ended_by_time_limit": int((r == 4).sum()),
+        "first_target_by_angle": by_first_angle(ep),
     }
 
 
@@ -160,7 +192,8 @@ def evaluate(
                 f"drop {row['ended_by_drop']}, timeout {row['ended_by_timeout']}",
                 flush=True,
             )
-    merged = {k: np.concatenate([e[k] for e in allep]) for k in allep[0] if k != "positions"}
+    merged = {k: None if allep[0][k] is None else np.concatenate([e[k] for e in allep])
+              for k in allep[0] if k != "positions"}  # fmt: skip
     total = {"seed": "all", **summarise(merged)}
     total["consecutive_successes_std"] = float(np.std([r["consecutive_successes"] for r in rows]))
     total["episode_steps_std"] = float(np.std([r["episode_steps"] for r in rows]))
@@ -190,6 +223,11 @@ def markdown_table(result: dict, title: str = "") -> str:
     if "drops_per_100" in a:
         lines.append(f"Per 100 episodes (mean over seeds): {a['drops_per_100']:.1f} drops, "
                         f"{a['timeouts_per_100']:.1f} timeouts.")  # fmt: skip
+    if a.get("first_target_by_angle"):
+        cells = [f"{b['lo']:.2f}–{b['hi']:.2f} rad: {b['reached']:.2f} of {b['episodes']}"
+                 for b in a["first_target_by_angle"]]  # fmt: skip
+        lines.append("First target reached, by its angle from the start (all seeds): "
+                     + "; ".join(cells) + ".")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -216,7 +254,9 @@ def write_result(out_dir: Path, name: str, result: dict, title: str = "") -> dic
     """CSV, Markdown, JSON and positions (``.npz``) of one evaluation under ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["seed", "episodes", *COLUMNS, *_STD, *_PER100])
+    w = csv.DictWriter(
+        buf, fieldnames=["seed", "episodes", *COLUMNS, *_STD, *_PER100], extrasaction="ignore"
+    )  # the bands are in the JSON and the Markdown
     w.writeheader()
     for r in [*result["seeds"], result["all"]]:
         w.writerow(r)
