@@ -1,0 +1,182 @@
+"""Where a reorientation policy fails: by the target's angle, its axis, and over time.
+
+    python bench/reorient_stall.py [RUN ...] [--steps-per-target 160 480] [--episodes 100]
+                                   [--worlds 100] [--seeds 42 663]
+
+RUN is a run folder or a shipped policy (default ``pretrained:reorient/shadow-like``). On the
+protocol's uniform SO(3) targets, mean actions, for each run it prints:
+
+- for each ``--steps-per-target`` (the protocol's 160, and more time per target): the average
+  consecutive successes, the drops, and the share of first targets reached in three bands of
+  their angle from the start (0–π/3, π/3–2π/3, 2π/3–π; uniform SO(3) targets fall in them
+  6 %, 33 % and 61 % of the time). If more time per target reaches more targets, the policy
+  is too slow; if not, it stalls;
+- the same share by the rotation axis from the cube to its first target, grouped by the world
+  axis that axis is closest to (x, y, or z: the palm normal), per band;
+- one batch of ``--worlds`` episodes followed for the longest ``--steps-per-target``: the mean
+  angle to target at steps 0, 20, 40, 80, 160, 320 of worlds still in their first target and
+  episode, and the median over worlds of the smallest angle each reached, per band.
+
+It trains nothing; its figures are the trials table's "stall" diagnostic
+(docs/tasks/reorient-trials.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from dexrl.eval import reorient as ev
+from dexrl.learners import rsl_ppo
+from dexrl.pretrained import open_target
+from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul
+
+BANDS = list(zip(ev.ANGLE_BANDS[:-1], ev.ANGLE_BANDS[1:], strict=True))
+
+
+def _env(run, worlds: int, seed: int, steps_per_target: int):
+    cfg = replace(run.cfg.task, target_max_angle=math.pi, curriculum_step=0.0,
+                  steps_per_target=steps_per_target)  # fmt: skip
+    env = rsl_ppo.make_env(run, worlds, seed, threads=1, task_cfg=cfg)
+    return env, ev.PolicyActor(run.learner_module().load_actor(run, env, None))
+
+
+def _to_target(env) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each world's angle [N] and unit axis [N, 3] (world frame) from its cube to its target."""
+    o = env.task.obj_qadr
+    r = quat_mul(env.task.target_quat, quat_conj(env.sim.qpos[:, o + 3 : o + 7].float()))
+    r = r * torch.where(r[:, :1] < 0, -1.0, 1.0)
+    v = r[:, 1:]
+    return 2 * torch.atan2(v.norm(dim=-1), r[:, 0]), v / v.norm(dim=-1, keepdim=True).clamp(1e-9)
+
+
+def episodes(run, worlds: int, seeds, count: int, steps_per_target: int) -> dict:
+    """``count`` episodes per seed → per episode: the first target's angle and axis at the
+    reset, the consecutive successes and whether it ended by a drop."""
+    ang, axis, cs, drop = [], [], [], []
+    for seed in seeds:
+        env, actor = _env(run, worlds, seed, steps_per_target)
+        quota = torch.full((worlds,), count // worlds, dtype=torch.long)
+        quota[: count % worlds] += 1
+        got = torch.zeros(worlds, dtype=torch.long)
+        a0, x0 = (t.clone() for t in _to_target(env))
+        actor.reset(None)
+        obs = env.get_observations()
+        while (got < quota).any():
+            with torch.inference_mode():
+                obs, _, done, ex = env.step(actor(obs))
+            ended = (done & (got < quota)).nonzero().flatten()
+            if ended.numel():
+                ang.append(a0[ended])
+                axis.append(x0[ended])
+                cs.append(ex["final_metrics"]["consecutive_successes"][ended])
+                drop.append(ex["end_reason"][ended] == 1)
+                got[ended] += 1
+            if done.any():
+                a, x = _to_target(env)
+                a0[done], x0[done] = a[done], x[done]
+            with torch.inference_mode():
+                actor.reset(done)
+        env.close()
+    cat = lambda xs: torch.cat(xs).float().numpy()  # noqa: E731
+    return {"angle": cat(ang), "axis": cat(axis), "cs": cat(cs), "drop": cat(drop) > 0}
+
+
+def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
+    """One batch's angle to target at every step of its first target (NaN once a world's
+    first target or episode is over) and each world's start angle."""
+    env, actor = _env(run, worlds, seed, steps_per_target)
+    a0, _ = _to_target(env)
+    alive = torch.ones(worlds, dtype=torch.bool)
+    first = env.task.target_quat.clone()
+    hist = []
+    actor.reset(None)
+    obs = env.get_observations()
+    for _ in range(steps_per_target):
+        with torch.inference_mode():
+            obs, _, done, _ = env.step(actor(obs))
+        alive &= ~done & (env.task.target_quat == first).all(-1)
+        o = env.task.obj_qadr
+        angle = quat_angle(env.sim.qpos[:, o + 3 : o + 7].float(), first)
+        hist.append(torch.where(alive, angle, torch.nan))
+    env.close()
+    return {"start": a0.numpy(), "angle": torch.stack(hist).numpy()}
+
+
+def _band(angle: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return (angle >= lo) & ((angle < hi) if hi < math.pi else (angle <= hi + 1e-6))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("runs", nargs="*", default=["pretrained:reorient/shadow-like"])
+    p.add_argument("--steps-per-target", type=int, nargs="+", default=[160, 480])
+    p.add_argument("--episodes", type=int, default=100, help="per seed")
+    p.add_argument("--worlds", type=int, default=100)
+    p.add_argument("--seeds", type=int, nargs="+", default=[42, 663])
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args(argv)
+    for v, name in ((a.episodes, "--episodes"), (a.worlds, "--worlds"),
+                    (min(a.steps_per_target), "--steps-per-target")):  # fmt: skip
+        if v < 1:
+            p.error(f"{name} must be >= 1, got {v}")
+    torch.set_num_threads(a.threads)
+    names = [f"{lo:.2f}–{hi:.2f}" for lo, hi in BANDS]
+    for target in a.runs:
+        run, _ = open_target(target)
+        print(f"\n## {target} ({len(a.seeds)} seeds × {a.episodes} episodes, mean actions)\n")
+        print("| steps per target | consecutive successes | drops / 100 | "
+              + " | ".join(f"first target reached, {n} rad" for n in names) + " |")  # fmt: skip
+        print("|---|---|---|" + "---|" * len(BANDS))
+        last = None
+        for spt in a.steps_per_target:
+            ep = episodes(run, a.worlds, a.seeds, a.episodes, spt)
+            ok = ep["cs"] >= 1
+            cells = []
+            for lo, hi in BANDS:
+                s = _band(ep["angle"], lo, hi)
+                cells.append(f"{ok[s].mean():.2f} of {int(s.sum())}" if s.any() else "–")
+            print(f"| {spt} | {ep['cs'].mean():.3f} | {100 * ep['drop'].mean():.1f} | "
+                  + " | ".join(cells) + " |")  # fmt: skip
+            last = last or ep
+        print(
+            "\nFirst target reached by the world axis its rotation is closest to "
+            f"({a.steps_per_target[0]} steps per target):\n"
+        )
+        print("| band (rad) | x | y | z (palm normal) |\n|---|---|---|---|")
+        dom = np.abs(last["axis"]).argmax(1)
+        ok = last["cs"] >= 1
+        for (lo, hi), n in zip(BANDS, names, strict=True):
+            s = _band(last["angle"], lo, hi)
+            cells = [f"{ok[s & (dom == d)].mean():.2f} of {int((s & (dom == d)).sum())}"
+                     if (s & (dom == d)).any() else "–" for d in range(3)]  # fmt: skip
+            print(f"| {n} | " + " | ".join(cells) + " |")
+        spt = max(a.steps_per_target)
+        tr = follow(run, a.worlds, a.seeds[0], spt)
+        marks = [t for t in (0, 20, 40, 80, 160, 320) if t < spt]
+        print(
+            f"\nAngle to the first target over time (one batch of {a.worlds}, seed "
+            f"{a.seeds[0]}, {spt} steps per target; worlds still on it):\n"
+        )
+        print("| start band (rad) | worlds | " + " | ".join(f"step {t}" for t in marks)
+              + " | median smallest angle |")  # fmt: skip
+        print("|---|---|" + "---|" * (len(marks) + 1))
+        for (lo, hi), n in zip(BANDS, names, strict=True):
+            s = _band(tr["start"], lo, hi)
+            if not s.any():
+                continue
+            h = tr["angle"][:, s]
+            with np.errstate(all="ignore"):
+                means = [np.nanmean(h[t]) if np.isfinite(h[t]).any() else np.nan for t in marks]
+                smallest = np.nanmin(np.where(np.isfinite(h), h, np.inf), 0)
+            print(f"| {n} | {int(s.sum())} | " + " | ".join(f"{m:.2f}" for m in means)
+                  + f" | {np.median(smallest):.2f} |")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
