@@ -1,7 +1,7 @@
 """Where a reorientation policy fails: by the target's angle, its axis, and over time.
 
     python bench/reorient_stall.py [RUN ...] [--steps-per-target 160 480] [--episodes 100]
-                                   [--worlds 100] [--seeds 42 663]
+                                   [--worlds 100] [--seeds 42 663] [--lookahead 0.6 0.8]
 
 RUN is a run folder or a shipped policy (default ``pretrained:reorient/shadow-like``). On the
 protocol's uniform SO(3) targets, mean actions, for each run it prints:
@@ -10,7 +10,9 @@ protocol's uniform SO(3) targets, mean actions, for each run it prints:
   consecutive successes, the drops, and the share of first targets reached in three bands of
   their angle from the start (0–π/3, π/3–2π/3, 2π/3–π; uniform SO(3) targets fall in them
   6 %, 33 % and 61 % of the time). If more time per target reaches more targets, the policy
-  is too slow; if not, it stalls;
+  is too slow; if not, it stalls. With ``--lookahead L``, rows at the first steps per target
+  whose actor sees a waypoint at most L rad from the cube on the way to its target
+  (``ReorientConfig.target_lookahead``): whether near-target skill chains toward far ones;
 - the same share by the rotation axis from the cube to its first target, grouped by the world
   axis that axis is closest to (x, y, or z: the palm normal), per band;
 - one batch of ``--worlds`` episodes followed for the longest ``--steps-per-target``: the mean
@@ -38,9 +40,9 @@ from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul
 BANDS = list(zip(ev.ANGLE_BANDS[:-1], ev.ANGLE_BANDS[1:], strict=True))
 
 
-def _env(run, worlds: int, seed: int, steps_per_target: int):
+def _env(run, worlds: int, seed: int, steps_per_target: int, lookahead: float | None = None):
     cfg = replace(run.cfg.task, target_max_angle=math.pi, curriculum_step=0.0,
-                  steps_per_target=steps_per_target)  # fmt: skip
+                  steps_per_target=steps_per_target, target_lookahead=lookahead)  # fmt: skip
     env = rsl_ppo.make_env(run, worlds, seed, threads=1, task_cfg=cfg)
     return env, ev.PolicyActor(run.learner_module().load_actor(run, env, None))
 
@@ -54,12 +56,13 @@ def _to_target(env) -> tuple[torch.Tensor, torch.Tensor]:
     return 2 * torch.atan2(v.norm(dim=-1), r[:, 0]), v / v.norm(dim=-1, keepdim=True).clamp(1e-9)
 
 
-def episodes(run, worlds: int, seeds, count: int, steps_per_target: int) -> dict:
+def episodes(run, worlds: int, seeds, count: int, steps_per_target: int,
+             lookahead: float | None = None) -> dict:  # fmt: skip
     """``count`` episodes per seed → per episode: the first target's angle and axis at the
     reset, the consecutive successes and whether it ended by a drop."""
     ang, axis, cs, drop = [], [], [], []
     for seed in seeds:
-        env, actor = _env(run, worlds, seed, steps_per_target)
+        env, actor = _env(run, worlds, seed, steps_per_target, lookahead)
         quota = torch.full((worlds,), count // worlds, dtype=torch.long)
         quota[: count % worlds] += 1
         got = torch.zeros(worlds, dtype=torch.long)
@@ -118,29 +121,42 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=100, help="per seed")
     p.add_argument("--worlds", type=int, default=100)
     p.add_argument("--seeds", type=int, nargs="+", default=[42, 663])
+    p.add_argument(
+        "--lookahead",
+        type=float,
+        nargs="*",
+        default=[],
+        help="waypoint lookaheads (rad) to try at the first steps per target",
+    )
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     for v, name in ((a.episodes, "--episodes"), (a.worlds, "--worlds"),
                     (min(a.steps_per_target), "--steps-per-target")):  # fmt: skip
         if v < 1:
             p.error(f"{name} must be >= 1, got {v}")
+    for v in a.lookahead:
+        if not 0 < v <= math.pi:
+            p.error(f"--lookahead must be in (0, π] rad, got {v}")
     torch.set_num_threads(a.threads)
     names = [f"{lo:.2f}–{hi:.2f}" for lo, hi in BANDS]
     for target in a.runs:
         run, _ = open_target(target)
         print(f"\n## {target} ({len(a.seeds)} seeds × {a.episodes} episodes, mean actions)\n")
-        print("| steps per target | consecutive successes | drops / 100 | "
+        print("| steps per target | lookahead (rad) | consecutive successes | drops / 100 | "
               + " | ".join(f"first target reached, {n} rad" for n in names) + " |")  # fmt: skip
-        print("|---|---|---|" + "---|" * len(BANDS))
+        print("|---|---|---|---|" + "---|" * len(BANDS))
         last = None
-        for spt in a.steps_per_target:
-            ep = episodes(run, a.worlds, a.seeds, a.episodes, spt)
+        rows = [(spt, None) for spt in a.steps_per_target]
+        rows += [(a.steps_per_target[0], v) for v in a.lookahead]
+        for spt, look in rows:
+            ep = episodes(run, a.worlds, a.seeds, a.episodes, spt, look)
             ok = ep["cs"] >= 1
             cells = []
             for lo, hi in BANDS:
                 s = _band(ep["angle"], lo, hi)
                 cells.append(f"{ok[s].mean():.2f} of {int(s.sum())}" if s.any() else "–")
-            print(f"| {spt} | {ep['cs'].mean():.3f} | {100 * ep['drop'].mean():.1f} | "
+            print(f"| {spt} | {look or '–'} | {ep['cs'].mean():.3f} | "
+                  f"{100 * ep['drop'].mean():.1f} | "
                   + " | ".join(cells) + " |")  # fmt: skip
             last = last or ep
         print(

@@ -289,3 +289,44 @@ def test_keep_easy_target_sampling_keeps_near_targets_while_widening():
     assert 0.2 < (kept < 1.0).float().mean() < 0.5  # (1.0 − 0.45) / (2.0 − 0.45) ≈ 0.35
     with pytest.raises(ValueError, match="target_sampling"):
         ReorientConfig(target_sampling="hard-first")
+
+
+def test_toward_quat_stops_on_the_geodesic_at_the_lookahead():
+    g = torch.Generator().manual_seed(3)
+    cur = rotations.random_quat(512, g, dtype=torch.float64)
+    tgt = rotations.random_quat(512, g, dtype=torch.float64)
+    way = rotations.toward_quat(cur, tgt, 0.8)
+    full = rotations.quat_angle(tgt, cur)
+    far = full > 0.8
+    # a far target: the waypoint is 0.8 rad from the cube and the rest of the way to the target
+    assert torch.allclose(
+        rotations.quat_angle(way[far], cur[far]), torch.tensor(0.8, dtype=torch.float64)
+    )
+    rest = rotations.quat_angle(tgt[far], way[far])
+    assert torch.allclose(rest, full[far] - 0.8, atol=1e-9)
+    assert torch.equal(way[~far], tgt[~far])  # a near target is shown as it is
+    # q and −q: the shorter way round either way
+    assert torch.allclose(
+        rotations.quat_angle(rotations.toward_quat(cur, -tgt, 0.8), way),
+        torch.zeros(512, dtype=torch.float64),
+        atol=1e-6,
+    )
+
+
+def test_target_lookahead_shows_the_actor_a_waypoint_and_the_critic_the_target():
+    base = ReorientConfig(target_max_angle=math.pi)
+    plain = ReorientVecEnv(8, "svh-like", base, seed=5, nthread=1)
+    look = ReorientVecEnv(8, "svh-like", replace(base, target_lookahead=0.5), seed=5, nthread=1)
+    a, b = plain.get_observations(), look.get_observations()
+    assert torch.equal(a["critic"], b["critic"])  # the critic keeps the true target
+    task = look.task
+    st = task.read(look.sim)
+    shown = rotations.toward_quat(st.obj_quat, task.target_quat, 0.5)
+    far = rotations.quat_angle(st.obj_quat, task.target_quat) > 0.5
+    assert far.any() and not torch.equal(a["policy"][far], b["policy"][far])
+    assert torch.equal(a["policy"][~far], b["policy"][~far])
+    # the actor's target slots hold the waypoint (4 values before the last action and ctrl)
+    k = look.num_actions + task.ctrl.shape[1]
+    assert torch.allclose(b["policy"][:, -k - 4 : -k], shown)
+    with pytest.raises(ValueError, match="target_lookahead"):
+        ReorientConfig(target_lookahead=0.0)

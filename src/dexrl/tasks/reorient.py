@@ -26,7 +26,7 @@ from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public name
     grasp_fraction,
     target_position,
 )
-from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat
+from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul, random_quat, toward_quat
 
 
 @dataclass
@@ -265,20 +265,28 @@ class ReorientTask(TargetCurriculum):
         span = self.joint_hi - self.joint_lo
         jp = 2.0 * (st.joint_pos - self.joint_lo) / span - 1.0
         rel_pos = st.obj_pos - self.target_pos
-        rel_quat = quat_mul(st.obj_quat, quat_conj(self.target_quat))
         tips = (st.tip_pos - st.obj_pos[:, None, :]).flatten(1)
         ctrl = 2.0 * (self.ctrl - self.ctrl_lo) / (self.ctrl_hi - self.ctrl_lo) - 1.0
-        policy = torch.cat(
-            (jp, tips, rel_pos, rel_quat, st.obj_quat, self.target_quat, self.last_action, ctrl),
-            -1,
-        )
-        if self.cfg.policy_velocities:
-            policy = torch.cat((policy, 0.1 * st.joint_vel, st.obj_linvel, 0.1 * st.obj_angvel), -1)
+
+        def group(target_quat):
+            rel_quat = quat_mul(st.obj_quat, quat_conj(target_quat))
+            parts = (jp, tips, rel_pos, rel_quat, st.obj_quat, target_quat, self.last_action, ctrl)
+            out = torch.cat(parts, -1)
+            if self.cfg.policy_velocities:
+                vel = (0.1 * st.joint_vel, st.obj_linvel, 0.1 * st.obj_angvel)
+                out = torch.cat((out, *vel), -1)
+            return out
+
+        critic_part = group(self.target_quat)
+        policy = critic_part
+        if self.cfg.target_lookahead is not None:
+            # the actor's target is the carrot; the critic keeps the true one, in the same slots
+            policy = group(toward_quat(st.obj_quat, self.target_quat, self.cfg.target_lookahead))
         n = st.obj_pos.shape[0]
         left = 1.0 - self.steps_on_target.float() / self.cfg.steps_per_target
         critic = torch.cat(
             (
-                policy,
+                critic_part,
                 0.1 * st.joint_vel,
                 st.obj_pos,
                 self.target_pos.expand(n, 3),

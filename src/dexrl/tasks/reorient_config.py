@@ -86,6 +86,15 @@ class ReorientConfig:
     U(tol + 0.05, θ_max), so that easy targets stay in the mix while it widens."""
     target_position: tuple[float, float, float] | None = None
     """Override of the DoA rule, in the palm frame (m)."""
+    target_lookahead: float | None = None
+    """If set (rad), the actor observes, in place of its target orientation, the point of the
+    shortest rotation from the cube to the target at most this far from the cube (a
+    "carrot" that moves on as the cube turns; the target itself once within it). Reward,
+    success and the curriculum keep the true target, and so does the critic (in the same
+    slots of its observation, so that a checkpoint trained without it loads). A
+    departure, labelled: a waypoint decomposition that lets a policy which reaches near
+    targets chain them toward far ones (``bench/reorient_stall.py`` shows the far ones
+    stall). None: the paper's observation."""
     policy_velocities: bool = False
     """Also give the actor the cube's linear and angular velocities and the joint velocities
     (the critic always has them). A departure, labelled: the paper's actor sees positions only
@@ -102,6 +111,10 @@ class ReorientConfig:
             raise ValueError("steps_per_target and max_episode_steps must be >= 1")
         if not 0 < self.target_max_angle <= math.pi:
             raise ValueError(f"target_max_angle must be in (0, π], got {self.target_max_angle}")
+        if self.target_lookahead is not None and not 0 < self.target_lookahead <= math.pi:
+            raise ValueError(
+                f"target_lookahead must be None or in (0, π] rad, got {self.target_lookahead}"
+            )
         if self.target_sampling not in TARGET_SAMPLING:
             raise ValueError(
                 f"target_sampling must be one of {TARGET_SAMPLING}, got {self.target_sampling!r}"

@@ -78,6 +78,20 @@ def yaw_quat(angle: torch.Tensor) -> torch.Tensor:
     return axis_angle_quat(axis, angle)
 
 
+def toward_quat(current: torch.Tensor, target: torch.Tensor, max_angle: float) -> torch.Tensor:
+    """Orientations [n, 4] (wxyz) on the shortest rotation from ``current`` to ``target``
+    ([n, 4] each), at most ``max_angle`` (rad) from ``current``: ``target`` itself where it
+    is within ``max_angle``, else the point of the geodesic that far along (a "carrot")."""
+    r = quat_mul(target, quat_conj(current))  # world-frame turn from current to target
+    r = r * torch.where(r[:, :1] < 0, -1.0, 1.0).to(r.dtype)  # the shorter way round
+    angle = 2.0 * torch.atan2(r[:, 1:].norm(dim=-1), r[:, 0])
+    far = angle > max_angle
+    if not far.any():
+        return target
+    step = quat_mul(axis_angle_quat(r[:, 1:], torch.full_like(angle, max_angle)), current)
+    return torch.where(far[:, None], step, target)
+
+
 def turned_quat(
     current: torch.Tensor, lo: float, hi: float, generator: torch.Generator
 ) -> torch.Tensor:
