@@ -17,7 +17,9 @@ held-out frames come from other episodes. It prints, per epoch, the mean squared
 position and of the rotation entries on the held-out frames against their variance (the
 error of predicting the mean): a fraction of 1 reads nothing from the cloud, 0 reads it all.
 First it prints how close the classical estimate that ``point_goal_rotation`` appends (the
-principal frames of the object's and the goal's clouds) comes to the true rotation.
+principal frames of the object's and the goal's clouds) comes to the true rotation, and the
+same refined as ``point_goal_icp`` = k does for each k of ``--icp`` (``--estimates-only``
+stops there).
 """
 
 from __future__ import annotations
@@ -79,15 +81,21 @@ def angle(r: torch.Tensor) -> torch.Tensor:
     return torch.arccos(((r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
 
 
-def principal_frame_error(clouds, labels, base_rot_t) -> torch.Tensor:
+def principal_frame_error(clouds, labels, base_rot_t, icp: int = 0) -> torch.Tensor:
     """[T·N] angle (rad) between the true rotation of the object against the goal (the
     label's) and the classical estimate that ``point_goal_rotation`` appends: the rotation
     between the principal frames of the object's cloud and the goal's, taken from the base
     frame, where the clouds are, back to the world, where the label is."""
-    from dexrl.learners.point_student import object_to_goal, principal_frames
+    from dexrl.learners.point_student import (
+        object_to_goal,
+        principal_frames,
+        refine_goal_rotation,  # fmt: skip
+    )
 
     pts = clouds.flatten(0, 1).unflatten(-1, (-1, 4))
-    rel = object_to_goal(principal_frames(pts[..., :3], pts[..., 3].round().long(), 3))
+    xyz, src = pts[..., :3], pts[..., 3].round().long()
+    frames = principal_frames(xyz, src, 3)
+    rel = refine_goal_rotation(xyz, src, frames, icp) if icp else object_to_goal(frames)
     rel = base_rot_t.T @ rel @ base_rot_t  # p_base = R_baseᵀ (p − b), R_base = base_rot_tᵀ
     return angle(label_rotation(labels).transpose(-1, -2) @ rel)
 
@@ -164,8 +172,22 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--icp",
+        type=int,
+        nargs="*",
+        default=[1, 3],
+        help="ICP steps of the refined estimates printed beside the principal frames'",
+    )
+    p.add_argument(
+        "--estimates-only",
+        action="store_true",
+        help="print the classical estimates' errors and stop (no fitting)",
+    )
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
+    if any(k < 1 for k in a.icp):
+        p.error(f"--icp steps must be >= 1, got {a.icp}")
     for name in ("envs", "steps", "every", "epochs", "batch"):
         if getattr(a, name) < 1:
             p.error(f"--{name} must be >= 1, got {getattr(a, name)}")
@@ -182,12 +204,17 @@ def main(argv=None) -> int:
     who = f"teacher {a.teacher}" if a.teacher else "uniform random actions"
     print(f"collected {clouds.shape[0]}×{clouds.shape[1]} frames under {who} in "
           f"{time.time() - t:.0f} s")  # fmt: skip
-    err = principal_frame_error(clouds, labels, base_rot_t)
-    print(f"the principal frames' rotation of the object against the goal, against the true "
-          f"one, over all {len(err)} frames: within 0.2 rad in {(err < 0.2).float().mean():.0%}, "
-          f"within 0.4 rad in {(err < 0.4).float().mean():.0%}, off by > 1.6 rad in "
-          f"{(err > 1.6).float().mean():.0%} (the true rotation's median angle "
-          f"{angle(label_rotation(labels)).median():.2f} rad)")  # fmt: skip
+    for icp in (0, *a.icp):
+        err = principal_frame_error(clouds, labels, base_rot_t, icp)
+        what = (f"refined by the best sign flip and {icp} ICP steps (point_goal_icp={icp})"
+                if icp else "")  # fmt: skip
+        print(f"the principal frames' rotation of the object against the goal{', ' + what if what else ''}, "
+              f"against the true one, over all {len(err)} frames: within 0.2 rad in "
+              f"{(err < 0.2).float().mean():.0%}, within 0.4 rad in {(err < 0.4).float().mean():.0%}, "
+              f"off by > 1.6 rad in {(err > 1.6).float().mean():.0%}, median {err.median():.3f} rad "
+              f"(the true rotation's median angle {angle(label_rotation(labels)).median():.2f} rad)")  # fmt: skip
+    if a.estimates_only:
+        return 0
     rows = []
     for w in widths:
         for v in a.variants:

@@ -313,3 +313,61 @@ def test_goal_rotation_is_the_rotation_between_two_clouds_of_one_shape():
                                eye)  # fmt: skip
     with pytest.raises(ValueError, match="goal_rotation"):
         PointEncoder(4, 2, (6,), goal_rotation=True)
+
+
+def test_goal_icp_repairs_the_principal_frames_flips():
+    """point_goal_icp: where the principal frames' estimate flips (a shape whose third moments
+    are near 0, so their signs follow the noise), choosing the best-fitting sign flip and ICP
+    recover the rotation between two noisy clouds of one shape; stacked leading dimensions
+    [T, N] work; the object's and the goal's points are found as blocks of the cloud."""
+    from dexrl.learners.point_student import (
+        PointEncoder,
+        object_to_goal,
+        principal_frames,
+        refine_goal_rotation,
+        source_blocks,
+    )
+    from dexrl.tasks.rotations import quat_conj, quat_mul, quat_rotate, random_quat
+
+    gen = torch.Generator().manual_seed(4)
+    t, n, k = 2, 200, 64
+    # a box with a knob, mirrored in x: no rotational symmetry, but a third moment of exactly
+    # 0 along its longest axis, whose sign the noise then decides in each cloud
+    half = (torch.rand(k // 2, 3, generator=gen) - 0.5) * torch.tensor([0.05, 0.03, 0.02])
+    half[:5] = torch.tensor([0.0, 0.012, 0.008]) + 0.002 * torch.randn(5, 3, generator=gen)
+    local = torch.cat((half, half * torch.tensor([-1.0, 1.0, 1.0])))
+    qa = random_quat(t * n, gen, dtype=torch.float32)
+    qb = random_quat(t * n, gen, dtype=torch.float32)
+    noise = 0.001 * torch.randn(t * n, k, 3, generator=gen)
+    obj = quat_rotate(qa[:, None].expand(-1, k, 4), local.expand(t * n, k, 3)) + noise + 0.05
+    goal = quat_rotate(qb[:, None].expand(-1, k, 4), local.expand(t * n, k, 3)) - 0.02
+    hand = torch.randn(t * n, 8, 3, generator=gen) * 0.02
+    xyz = torch.cat((hand, obj, goal), 1).reshape(t, n, -1, 3)
+    src = torch.tensor([0] * 8 + [1] * k + [2] * k).expand(t, n, -1)
+    want = quat_mul(qa, quat_conj(qb))
+    true = torch.stack([quat_rotate(want, e.expand(t * n, 3)) for e in torch.eye(3)], -1)
+
+    def err(r):
+        r = true.transpose(-1, -2) @ r.reshape(-1, 3, 3)
+        return torch.arccos(((r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
+
+    frames = principal_frames(xyz, src, 3)
+    pca = err(object_to_goal(frames))
+    assert source_blocks(src) == (8, k, 8 + k, k)
+    icp = err(refine_goal_rotation(xyz[..., 8 : 8 + k, :], xyz[..., 8 + k :, :], frames, 3))
+    assert (pca > 1.0).float().mean() > 0.05  # the principal frames do flip here
+    assert (icp < 0.1).float().mean() > 0.97 and icp.median() < 0.05
+    # the encoder appends the refined estimate
+    enc = PointEncoder(4, 3, (6,), goal_rotation=True, goal_icp=3)
+    flat = torch.cat((xyz, src[..., None].float()), -1).flatten(-2)
+    out = enc(flat)[..., 6:].reshape(-1, 3, 3)
+    assert (err(out) < 0.1).float().mean() > 0.97
+    # sources out of place in one frame, or split into two blocks: no static layout
+    ragged = src.clone()
+    ragged[0, 0, 8] = 0
+    assert source_blocks(ragged) is None
+    split = src[0, 0].clone()
+    split[[8, 8 + k]] = split[[8 + k, 8]]  # one goal point inside the object's block
+    assert source_blocks(split) is None
+    with pytest.raises(ValueError, match="goal_icp"):
+        PointEncoder(4, 3, (6,), goal_icp=2)

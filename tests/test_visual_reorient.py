@@ -548,17 +548,21 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
         rsl_distill.Config(pose_weight=1.0)
 
 
-def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, capsys):
+@pytest.mark.parametrize("icp", [0, 2])
+def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, capsys, icp):
     """A student with centred, per-source pooling and the principal-axes goal estimate (the
-    shipped student's point network): its TorchScript gives the model's actions step by step,
-    its recurrent state kept inside and cleared by reset(); ONNX, which has no
-    eigendecomposition, is refused with the reason and no file."""
+    shipped student's point network; refined by ICP with ``icp`` > 0): its TorchScript gives
+    the model's actions step by step, its recurrent state kept inside and cleared by
+    reset(); ONNX, which has no eigendecomposition, is refused with the reason and no file.
+    The traced ICP slices the object's and the goal's points where the env puts them, not
+    where the trace's zero input would."""
     from dexrl.cli import main
     from dexrl.learners import rsl_distill, rsl_ppo
     from dexrl.runs.lifecycle import Run
 
     _, sdir = _tiny_point_student(tmp_path, 1, "point_pooling=per-source",
-                                  "point_centre_sources=true", "point_goal_rotation=true")  # fmt: skip
+                                  "point_centre_sources=true", "point_goal_rotation=true",
+                                  f"point_goal_icp={icp}")  # fmt: skip
     out = tmp_path / "exp"
     out.mkdir()
     (out / "policy.onnx").write_text("an earlier export")

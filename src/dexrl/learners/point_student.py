@@ -69,11 +69,15 @@ class PointEncoder(nn.Module):
     this rotation from the clouds (held-out error 0.76–0.85 of the label's variance, the
     probe); this estimate is within 0.2 rad of it in 78 % of the probe's frames, and off by
     a flip of principal axes in most of the rest, which a network can learn to distrust. It
-    needs the object's points apart from the scene's (stage 1's synthetic clouds)."""
+    needs the object's points apart from the scene's (stage 1's synthetic clouds). With
+    ``goal_icp`` = k ≥ 1 that estimate is refined (:func:`refine_goal_rotation`): the sign
+    flip of the principal frame whose turned goal cloud fits the object's best, then k ICP
+    steps."""
 
     def __init__(self, point_dim: int, num_sources: int, features: tuple[int, ...],
                  normalize: bool = True, pooling: str = "max",
-                 centre_sources: bool = False, goal_rotation: bool = False) -> None:  # fmt: skip
+                 centre_sources: bool = False, goal_rotation: bool = False,
+                 goal_icp: int = 0) -> None:  # fmt: skip
         super().__init__()
         if pooling not in POOLINGS:
             raise ValueError(f"point pooling must be one of {POOLINGS}, got '{pooling}'")
@@ -86,6 +90,14 @@ class PointEncoder(nn.Module):
         self.mlp = nn.Sequential(*layers)
         stats = 9 * num_sources if self.centre_sources else 0
         self.goal_rotation = bool(goal_rotation)
+        self.goal_icp = int(goal_icp)
+        # where the object's and the goal's points lie (:func:`source_blocks`): static, so
+        # that a traced export slices them without data-dependent code; set from the env's
+        # observation when the model is built, or from the first batch
+        self.goal_blocks: tuple[int, int, int, int] | None = None
+        if self.goal_icp < 0 or (self.goal_icp and not self.goal_rotation):
+            raise ValueError(f"goal_icp must be 0, or >= 1 with goal_rotation, got {goal_icp} "
+                             f"(goal_rotation={self.goal_rotation})")  # fmt: skip
         if self.goal_rotation and num_sources < 3:
             raise ValueError(f"goal_rotation needs the object's and the goal's sources (1 and "
                              f"2), got {num_sources} sources")  # fmt: skip
@@ -105,6 +117,7 @@ class PointEncoder(nn.Module):
 
     def forward(self, flat: torch.Tensor) -> torch.Tensor:
         xyz, src = self.split(flat)
+        xyz_raw = xyz
         onehot = nn.functional.one_hot(src, self.num_sources).to(xyz.dtype)
         if self.centre_sources or self.goal_rotation:
             n, centroid, centred, cov = source_moments(xyz, onehot)
@@ -122,7 +135,16 @@ class PointEncoder(nn.Module):
         if self.centre_sources:
             pooled = torch.cat((pooled, self.stats_normalizer(moment_stats(centroid, cov))), -1)
         if self.goal_rotation:
-            rel = object_to_goal(_frames(onehot, n, centred, cov))
+            frames = _frames(onehot, n, centred, cov)
+            rel = object_to_goal(frames)
+            if self.goal_icp:
+                if self.goal_blocks is None:  # a standalone encoder: the first batch's layout
+                    self.goal_blocks = source_blocks(src)
+                if self.goal_blocks is not None:
+                    s1, n1, s2, n2 = self.goal_blocks
+                    rel = refine_goal_rotation(xyz_raw[..., s1 : s1 + n1, :],
+                                               xyz_raw[..., s2 : s2 + n2, :], frames,
+                                               self.goal_icp)  # fmt: skip
             pooled = torch.cat((pooled, rel.flatten(-2)), -1)
         return pooled
 
@@ -180,6 +202,66 @@ def object_to_goal(frames: torch.Tensor) -> torch.Tensor:
     return frames[..., 1, :, :] @ frames[..., 2, :, :].transpose(-1, -2)
 
 
+_D2 = torch.tensor([[1.0, 1.0, 1.0], [-1.0, 1.0, -1.0], [1.0, -1.0, -1.0], [-1.0, -1.0, 1.0]])
+"""The principal frame's four proper sign flips (first axis, second axis, their product)."""
+
+
+def source_blocks(src: torch.Tensor) -> tuple[int, int, int, int] | None:
+    """(start, count) of the object's points (source 1) and of the goal's (source 2) when
+    each is one contiguous block at the same place in every frame of ``src`` [.., P] (stage
+    1's synthetic clouds: hand, object, goal), else None."""
+    flat = src.reshape(-1, src.shape[-1])
+    if flat.shape[0] == 0 or not bool((flat == flat[:1]).all()):
+        return None
+    out = []
+    for k in (1, 2):
+        idx = (flat[0] == k).nonzero().flatten()
+        if idx.numel() == 0 or int(idx[-1] - idx[0]) + 1 != idx.numel():
+            return None
+        out += [int(idx[0]), int(idx.numel())]
+    return out[0], out[1], out[2], out[3]
+
+
+@torch.no_grad()
+def refine_goal_rotation(obj: torch.Tensor, goal: torch.Tensor, frames: torch.Tensor,
+                         iterations: int) -> torch.Tensor:  # fmt: skip
+    """[.., 3, 3]: the rotation R of the object's cloud ``obj`` [.., n1, 3] against the
+    goal's ``goal`` [.., n2, 3], x ≈ R·y about their centroids, refined from the principal
+    frames ``frames`` [.., S, 3, 3] (:func:`principal_frames`; source 1 the object's, 2 the
+    goal's): of the four sign flips of the object's frame, the one whose turned goal cloud
+    lies closest to the object's (the mean distance from each object point to its nearest
+    goal point) is kept, then ``iterations`` steps of point-to-point ICP (the nearest goal
+    point of each object point, then the Kabsch fit of those pairs by SVD). It needs no
+    correspondence between the two clouds, only the object's points apart from the scene's.
+    The flips repair the principal frames' sign errors (a third moment near 0, whose sign
+    the noise decides); ICP what is left (noise, axes turned about each other where two
+    second moments are close).
+
+    Written here because no library offers a batched, torch-native ICP over labelled point
+    subsets (Open3D and trimesh register one pair of clouds at a time, on the CPU in NumPy)."""
+    lead = obj.shape[:-2]
+    x = obj.reshape(-1, *obj.shape[-2:])
+    y = goal.reshape(-1, *goal.shape[-2:])
+    x, y = x - x.mean(-2, keepdim=True), y - y.mean(-2, keepdim=True)
+    f = frames.reshape(-1, *frames.shape[-3:])
+    flips = _D2.to(dtype=obj.dtype, device=obj.device)
+    cand = (f[:, None, 1] * flips[None, :, None, :]) @ f[:, None, 2].transpose(-1, -2)  # [B,4,3,3]
+    turned = y[:, None] @ cand.transpose(-1, -2)  # R·y for each candidate, [B, 4, n2, 3]
+    # each object point's distance to its nearest turned goal point, averaged: [B, 4]
+    score = torch.cdist(x[:, None].expand(-1, 4, -1, -1), turned).amin(-1).mean(-1)
+    best = score.argmin(-1)[:, None, None, None].expand(-1, 1, 3, 3)
+    r = cand.gather(1, best)[:, 0]
+    for _ in range(iterations):
+        near = torch.cdist(x, y @ r.transpose(-1, -2)).argmin(-1)  # [B, n1]
+        match = torch.take_along_dim(y, near[..., None], dim=-2)
+        h = match.transpose(-1, -2) @ x  # Σ y xᵀ = U·S·Vᵀ; R = V·diag(1, 1, d)·Uᵀ
+        u, _, vt = torch.linalg.svd(h)
+        d = torch.det(vt.transpose(-1, -2) @ u.transpose(-1, -2))
+        fix = torch.stack((torch.ones_like(d), torch.ones_like(d), d), -1)
+        r = vt.transpose(-1, -2) @ (fix[..., None] * u.transpose(-1, -2))
+    return r.reshape(*lead, 3, 3)
+
+
 @torch.no_grad()
 def _frames(onehot, n, centred, cov) -> torch.Tensor:
     """:func:`principal_frames` from the sources' moments (:func:`source_moments`)."""
@@ -203,10 +285,12 @@ class PointRNNModel(RNNModel):
                  rnn_type="gru", rnn_hidden_dim=256, rnn_num_layers=1, point_dim=4,
                  num_sources=3, point_features=(64, 128, 256),
                  point_normalization=True, point_pooling="max", point_centre_sources=False,
-                 point_goal_rotation=False, pose_label_group="") -> None:  # fmt: skip
+                 point_goal_rotation=False, point_goal_icp=0,
+                 pose_label_group="") -> None:  # fmt: skip
         self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
                            bool(point_normalization), str(point_pooling),
-                           bool(point_centre_sources), bool(point_goal_rotation))  # fmt: skip
+                           bool(point_centre_sources), bool(point_goal_rotation),
+                           int(point_goal_icp))  # fmt: skip
         self.pose_label_group = str(pose_label_group)
         self._pose_io: tuple[torch.Tensor, torch.Tensor] | None = None
         self._proprio_normalization = obs_normalization
@@ -219,7 +303,9 @@ class PointRNNModel(RNNModel):
         groups, _ = super()._get_obs_dim(obs, obs_groups, obs_set)
         if len(groups) < 1:
             raise ValueError("PointRNNModel needs the point group first in its obs groups")
-        point_dim, num_sources, features, normalize, pooling, centre, goal_rot = self._point_cfg
+        point_dim, num_sources, features, normalize, pooling, centre, goal_rot, icp = (
+            self._point_cfg
+        )
         width = self._point_width = obs[groups[0]].shape[-1]
         if width % point_dim:
             raise ValueError(
@@ -227,7 +313,16 @@ class PointRNNModel(RNNModel):
                 f"{point_dim}"
             )
         self.encoder = PointEncoder(point_dim, num_sources, features, normalize, pooling, centre,
-                                    goal_rot)  # fmt: skip
+                                    goal_rot, icp)  # fmt: skip
+        if icp:
+            blocks = source_blocks(self.encoder.split(obs[groups[0]])[1])
+            if blocks is None:
+                raise ValueError(
+                    f"point_goal_icp needs the object's and the goal's points (sources 1 and 2) "
+                    f"each in one block at the same place in every frame of '{groups[0]}' "
+                    f"(stage 1's synthetic clouds); this observation's are not"
+                )
+            self.encoder.goal_blocks = blocks
         if self.pose_label_group:
             if self.pose_label_group not in obs.keys():
                 raise ValueError(f"the pose head's label group '{self.pose_label_group}' is not "

@@ -55,6 +55,11 @@ class Config:
     """Append a classical estimate of the object's rotation against the goal (the principal
     frames of their two clouds) to the PointNet's feature (``point_group`` only; stage 1:
     it needs the object's points apart, :class:`~dexrl.learners.point_student.PointEncoder`)."""
+    point_goal_icp: int = 0
+    """With ``point_goal_rotation``: refine its estimate, k ≥ 1 = choose the principal
+    frame's sign flip whose turned goal cloud fits the object's best, then k steps of ICP
+    (:func:`~dexrl.learners.point_student.refine_goal_rotation`); 0: the principal frames'
+    estimate as it is."""
     pose_weight: float = 0.0
     """Weight of an auxiliary loss on the point student: a head on the point feature regresses
     the env's privileged ``pose_label`` group (the object's position and its orientation
@@ -138,6 +143,10 @@ class Config:
         if self.pose_weight < 0 or (self.pose_weight > 0 and not self.point_group):
             raise ValueError(f"pose_weight must be >= 0, and > 0 only with a point_group "
                              f"(got {self.pose_weight}, point_group '{self.point_group}')")  # fmt: skip
+        if self.point_goal_icp < 0 or (self.point_goal_icp and not self.point_goal_rotation):
+            raise ValueError(f"point_goal_icp must be 0, or >= 1 with point_goal_rotation=true "
+                             f"(got {self.point_goal_icp}, point_goal_rotation="
+                             f"{self.point_goal_rotation})")  # fmt: skip
         if self.teacher_action_clip < 0:
             raise ValueError(f"teacher_action_clip must be >= 0 (0: unclipped), got "
                              f"{self.teacher_action_clip}")  # fmt: skip
@@ -170,7 +179,8 @@ def student_cfg(cfg: Config) -> dict:
                      point_normalization=cfg.point_normalization,
                      point_pooling=cfg.point_pooling,
                      point_centre_sources=cfg.point_centre_sources,
-                     point_goal_rotation=cfg.point_goal_rotation)  # fmt: skip
+                     point_goal_rotation=cfg.point_goal_rotation,
+                     point_goal_icp=cfg.point_goal_icp)  # fmt: skip
         if cfg.pose_weight > 0:
             model["pose_label_group"] = cfg.pose_label_group
     if cfg.action_noise_std > 0:
