@@ -17,7 +17,9 @@ protocol's uniform SO(3) targets, mean actions, for each run it prints:
   axis that axis is closest to (x, y, or z: the palm normal), per band;
 - one batch of ``--worlds`` episodes followed for the longest ``--steps-per-target``: the mean
   angle to target at steps 0, 20, 40, 80, 160, 320 of worlds still in their first target and
-  episode, and the median over worlds of the smallest angle each reached, per band.
+  episode, and the median over worlds of the smallest angle each reached, per band; then the
+  share of their joint targets parked within 2.5 % of the range from a limit
+  (``ReorientTask.ctrl_at_limit``), at the same steps.
 
 It trains nothing; its figures are the trials table's "stall" diagnostic
 (docs/tasks/reorient-trials.md).
@@ -96,7 +98,7 @@ def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
     a0, _ = _to_target(env)
     alive = torch.ones(worlds, dtype=torch.bool)
     first = env.task.target_quat.clone()
-    hist = []
+    hist, parked = [], []
     actor.reset(None)
     obs = env.get_observations()
     for _ in range(steps_per_target):
@@ -106,8 +108,11 @@ def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
         o = env.task.obj_qadr
         angle = quat_angle(env.sim.qpos[:, o + 3 : o + 7].float(), first)
         hist.append(torch.where(alive, angle, torch.nan))
+        share = env.task.ctrl_at_limit().float().mean(-1)
+        parked.append(torch.where(alive, share, torch.nan))
     env.close()
-    return {"start": a0.numpy(), "angle": torch.stack(hist).numpy()}
+    return {"start": a0.numpy(), "angle": torch.stack(hist).numpy(),
+            "at_limit": torch.stack(parked).numpy()}  # fmt: skip
 
 
 def _band(angle: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -191,6 +196,17 @@ def main(argv=None) -> int:
                 smallest = np.nanmin(np.where(np.isfinite(h), h, np.inf), 0)
             print(f"| {n} | {int(s.sum())} | " + " | ".join(f"{m:.2f}" for m in means)
                   + f" | {np.median(smallest):.2f} |")  # fmt: skip
+        print("\nShare of joint targets parked at a limit, same worlds and steps:\n")
+        print("| start band (rad) | worlds | " + " | ".join(f"step {t}" for t in marks) + " |")
+        print("|---|---|" + "---|" * len(marks))
+        for (lo, hi), n in zip(BANDS, names, strict=True):
+            s = _band(tr["start"], lo, hi)
+            if not s.any():
+                continue
+            h = tr["at_limit"][:, s]
+            with np.errstate(all="ignore"):
+                means = [np.nanmean(h[t]) if np.isfinite(h[t]).any() else np.nan for t in marks]
+            print(f"| {n} | {int(s.sum())} | " + " | ".join(f"{m:.2f}" for m in means) + " |")
     return 0
 
 

@@ -330,3 +330,25 @@ def test_target_lookahead_shows_the_actor_a_waypoint_and_the_critic_the_target()
     assert torch.allclose(b["policy"][:, -k - 4 : -k], shown)
     with pytest.raises(ValueError, match="target_lookahead"):
         ReorientConfig(target_lookahead=0.0)
+
+
+def test_pose_term_and_ctrl_at_limit_follow_the_joint_targets():
+    """weights.pose: 0 at the grasp posture, −(2·Δ/range)² averaged over the actuators away
+    from it; ctrl_at_limit counts targets parked at a limit (what a stalled policy does)."""
+    cfg = ReorientConfig(reset_posture="grasp", grasp_noise=0.0, action_mode="relative",
+                         weights={**ReorientConfig().weights, "pose": 0.5})  # fmt: skip
+    env = ReorientVecEnv(4, "shadow-like", cfg, seed=0, nthread=1)
+    task = env.task
+    terms, _ = task.reward_terms(task.read(env.sim))
+    assert torch.allclose(terms["pose"], torch.zeros(4), atol=1e-6)
+    assert not task.ctrl_at_limit().any()
+    for _ in range(60):  # every target driven up by 1/24 of a radian per step: to the top
+        _, _, _, extras = env.step(torch.ones(4, env.num_actions))
+    assert task.ctrl_at_limit().float().mean() > 0.9
+    want = -(2 * (task.ctrl - task.grasp_ctrl) / (task.ctrl_hi - task.ctrl_lo)).square().mean(-1)
+    terms, _ = task.reward_terms(task.read(env.sim))
+    torch.testing.assert_close(terms["pose"], want)
+    assert (terms["pose"] < -0.3).all()
+    assert "metrics/ctrl_at_limit" in extras["log"]
+    with pytest.raises(ValueError):
+        ReorientConfig(weights={**ReorientConfig().weights, "posture": 1.0})

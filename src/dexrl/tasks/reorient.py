@@ -225,8 +225,14 @@ class ReorientTask(TargetCurriculum):
             "success": success.float(),
             "drop": -dropped.float(),
             "timeout": -(timeout & ~dropped).float(),
+            "pose": -self.pose_deviation().square().mean(-1),
         }
         return terms, angle
+
+    def pose_deviation(self) -> torch.Tensor:
+        """[N, A]: each joint target's distance from the grasp posture's, in units of half its
+        control range."""
+        return 2.0 * (self.ctrl - self.grasp_ctrl) / (self.ctrl_hi - self.ctrl_lo)
 
     def evaluate(self, st: ReorientState, generator: torch.Generator) -> StepResult:
         """Advance counters; unweighted terms, ends and metrics of this step.
@@ -257,8 +263,16 @@ class ReorientTask(TargetCurriculum):
             "episode_steps": self.episode_steps.float(),
             "targets_reached": success.float(),
             "targets_failed": (dropped | timeout).float(),
+            # joint targets within 2.5 % of the range from a limit (a policy that stalls
+            # parks its fingers there: bench/reorient_stall.py)
+            "ctrl_at_limit": self.ctrl_at_limit().float().mean(-1),
         }
         return StepResult(terms, terminated, truncated, reason, metrics)
+
+    def ctrl_at_limit(self, margin: float = 0.025) -> torch.Tensor:
+        """[N, A] bool: joint targets within ``margin`` of their control range from a limit."""
+        gap = margin * (self.ctrl_hi - self.ctrl_lo)
+        return (self.ctrl <= self.ctrl_lo + gap) | (self.ctrl >= self.ctrl_hi - gap)
 
     def observe(self, st: ReorientState) -> dict[str, torch.Tensor]:
         """Observation groups: ``policy`` [N, P] and ``critic`` [N, C] (a superset)."""

@@ -12,7 +12,7 @@ from dexrl.models.hands import PALM, HandSpec
 from dexrl.models.scenes import ReorientSceneConfig
 from dexrl.tasks.base import check_finite, check_weights
 
-REWARD_TERMS = ("dist", "rot", "progress", "success", "drop", "timeout")
+REWARD_TERMS = ("dist", "rot", "progress", "success", "drop", "timeout", "pose")
 TARGET_SAMPLING = ("upper-half", "keep-easy")
 
 
@@ -24,6 +24,7 @@ def _default_weights() -> dict[str, float]:
         "success": 250.0,
         "drop": 50.0,
         "timeout": 25.0,
+        "pose": 0.0,
     }
 
 
@@ -35,7 +36,11 @@ class ReorientConfig:
     """Reward term → weight; r = Σ weight·term. ``dist`` (−‖p_obj − p_target‖, m: 10 per metre,
     the seed's erratum fixed; 0 is the no-target-position ablation), ``rot`` (1/(|Δθ| +
     rot_eps)), ``progress`` (the decrease of |Δθ| since the previous step, rad; 0 in the paper,
-    a labelled departure: trial R8), ``success`` (+250), ``drop`` (−50), ``timeout`` (−25)."""
+    a labelled departure: trial R8), ``success`` (+250), ``drop`` (−50), ``timeout`` (−25),
+    ``pose`` (−the mean over actuators of the squared distance of the joint targets from the
+    grasp posture's, each in units of half its control range: 0 at the grasp posture, up to
+    4 at the far limit; 0 in the paper, a labelled departure: MuJoCo Playground's LEAP cube
+    task penalises the hand's pose the same way)."""
     rot_eps: float = 0.1
     success_tolerance: float = 0.4
     """rad; below it the target counts as reached."""
@@ -131,7 +136,9 @@ class ReorientConfig:
             raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
         # frozen: the checked weights, with a term left out by an older config at 0
         object.__setattr__(
-            self, "weights", check_weights(self.weights, REWARD_TERMS, optional=("progress",))
+            self,
+            "weights",
+            check_weights(self.weights, REWARD_TERMS, optional=("progress", "pose")),
         )
 
 
