@@ -33,11 +33,12 @@ from torch import nn
 VARIANTS = ("max", "per-source", "max+centre", "per-source+centre", "max+centre+goalrot")
 
 
-def collect(teacher: str, envs: int, steps: int, every: int, seed: int):
+def collect(teacher: str, envs: int, steps: int, every: int, seed: int, objects: str = "train"):
     """[T, N, P·4] clouds and [T, N, 9] labels, a frame every ``every`` control steps."""
     from dexrl import registry
 
-    overrides = {"obs": "synthetic-points", "points_hand": 64, "points_object": 64}
+    overrides = {"obs": "synthetic-points", "points_hand": 64, "points_object": 64,
+                 "objects": objects}  # fmt: skip
     actor = None
     if teacher:
         from dataclasses import replace
@@ -89,13 +90,18 @@ def principal_frame_error(clouds, labels, base_rot_t, icp: int = 0) -> torch.Ten
     from dexrl.learners.point_student import (
         object_to_goal,
         principal_frames,
-        refine_goal_rotation,  # fmt: skip
+        refine_goal_rotation,
+        source_blocks,
     )
 
     pts = clouds.flatten(0, 1).unflatten(-1, (-1, 4))
     xyz, src = pts[..., :3], pts[..., 3].round().long()
     frames = principal_frames(xyz, src, 3)
-    rel = refine_goal_rotation(xyz, src, frames, icp) if icp else object_to_goal(frames)
+    rel = object_to_goal(frames)
+    if icp:
+        s1, n1, s2, n2 = source_blocks(src)  # stage 1's clouds: one block per source
+        rel = refine_goal_rotation(xyz[..., s1 : s1 + n1, :], xyz[..., s2 : s2 + n2, :],
+                                   frames, icp)  # fmt: skip
     rel = base_rot_t.T @ rel @ base_rot_t  # p_base = R_baseᵀ (p − b), R_base = base_rot_tᵀ
     return angle(label_rotation(labels).transpose(-1, -2) @ rel)
 
@@ -184,6 +190,12 @@ def main(argv=None) -> int:
         action="store_true",
         help="print the classical estimates' errors and stop (no fitting)",
     )
+    p.add_argument(
+        "--objects",
+        choices=("train", "held-out"),
+        default="train",
+        help="the object split the frames are collected on",
+    )
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     if any(k < 1 for k in a.icp):
@@ -200,9 +212,9 @@ def main(argv=None) -> int:
     if not 0 < held < a.envs:
         p.error(f"--held-out must be in [1, {a.envs - 1}], got {held}")
     t = time.time()
-    clouds, labels, base_rot_t = collect(a.teacher, a.envs, a.steps, a.every, a.seed)
+    clouds, labels, base_rot_t = collect(a.teacher, a.envs, a.steps, a.every, a.seed, a.objects)
     who = f"teacher {a.teacher}" if a.teacher else "uniform random actions"
-    print(f"collected {clouds.shape[0]}×{clouds.shape[1]} frames under {who} in "
+    print(f"collected {clouds.shape[0]}×{clouds.shape[1]} frames ({a.objects} objects) under {who} in "
           f"{time.time() - t:.0f} s")  # fmt: skip
     for icp in (0, *a.icp):
         err = principal_frame_error(clouds, labels, base_rot_t, icp)
