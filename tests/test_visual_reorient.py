@@ -295,6 +295,10 @@ def test_cli_train_eval_plot(tmp_path):
     assert main(["eval", str(run), *ev]) == 0
     res = json.loads((run / "eval" / "trained.json").read_text())
     assert res["all"]["episodes"] == 2 and 0 <= res["all"]["success"] <= 1
+    # reached at some moment, said done or not: never less often than success
+    assert res["all"]["success"] <= res["all"]["reached_any"] <= 1
+    assert 0 <= res["all"]["closest_angle"] <= math.pi
+    assert "at some moment" in (run / "eval" / "trained.md").read_text()
     assert res["objects"]
     assert main(["eval", str(run), *ev, "--policy", "random", "--objects", "held-out"]) == 0
     assert (run / "eval" / "random-held-out.json").is_file()
@@ -391,7 +395,7 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path):
     ev = ["--episodes", "2", "--seeds", "42", "--num-envs", "2", "--threads", "1"]
     assert main(["eval", str(run), *ev]) == 0
     res = json.loads((run / "eval" / "trained.json").read_text())["all"]
-    assert res["episodes"] == 2
+    assert res["episodes"] == 2 and res["success"] <= res["reached_any"]
     # stage 2: rendered depth clouds, fine-tuned from the stage-1 student
     stage2 = ["obs=depth-points" if a == "obs=synthetic-points" else a for a in student]
     stage2[stage2.index("--name") + 1] = "stage2"

@@ -16,6 +16,7 @@ trained policy or (``--policy random|zero``) a baseline. Results go to
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 from collections.abc import Callable
@@ -45,14 +46,19 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
     """Roll ``actor`` in ``env`` (an rsl_rl VecEnv of the task) until each env ended its quota
     of episodes → per-episode arrays: ``success`` (the first target reached, or declared done
     within tolerance), ``time_to_success`` (s, NaN without one), ``targets`` (reached in all),
-    ``final_angle`` (rad), ``end_reason``, ``episode_steps`` and ``object_id``."""
+    ``final_angle`` (rad), ``end_reason``, ``episode_steps``, ``object_id``, and
+    ``closest_angle`` (rad: the smallest angle to the first target before it was reached) and
+    ``reached_any`` (1 where that came within the success tolerance), so that a student which
+    gets there but does not say done shows apart from one that never gets there."""
     n = env.num_envs
     task = env.task
     quota = protocol.episode_quota(n, episodes)
     count = torch.zeros(n, dtype=torch.long)
     first = torch.full((n,), -1, dtype=torch.long)
     keys = ("success", "time_to_success", "targets", "final_angle", "end_reason",
-            "episode_steps", "object_id")  # fmt: skip
+            "episode_steps", "object_id", "closest_angle", "reached_any")  # fmt: skip
+    tol = float(task.cfg.success_tolerance)
+    closest = torch.full((n,), math.inf)
     out: dict[str, list] = {k: [] for k in keys}
     actor.reset(None)
     obs = env.get_observations()
@@ -65,6 +71,8 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
         steps += 1
         m = ex["metrics"]  # this step's, before any reset (final_metrics copies them)
         hit = (m["targets_reached"] > 0) & (first < 0)
+        on_first = first < 0
+        closest[on_first] = torch.minimum(closest[on_first], m["angle_to_target"][on_first])
         first[hit] = steps[hit]
         ended = (done & active).nonzero().flatten()
         if ended.numel():
@@ -76,8 +84,11 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
             out["end_reason"].append(ex["end_reason"][ended].long())
             out["episode_steps"].append(ex["final_episode_length"][ended].double())
             out["object_id"].append(obj[ended].long())
+            out["closest_angle"].append(closest[ended].double())
+            out["reached_any"].append(((closest[ended] < tol) | (t >= 0)).double())
             count[ended] += 1
         first[done] = -1
+        closest[done] = math.inf
         steps[done] = 0
         with torch.inference_mode():
             actor.reset(done)
@@ -98,6 +109,9 @@ def summarise(ep: dict[str, np.ndarray]) -> dict:
         "drops_per_100": 100.0 * int((r == 1).sum()) / e,
         "timeouts_per_100": 100.0 * int((r == 2).sum()) / e,
         "episode_steps": float(np.mean(ep["episode_steps"])) if len(r) else 0.0,
+        # within the success tolerance at some moment of the first target
+        "reached_any": float(np.mean(ep["reached_any"])) if len(r) else 0.0,
+        "closest_angle": float(np.mean(ep["closest_angle"])) if len(r) else float("nan"),
     }
 
 
@@ -133,6 +147,11 @@ def markdown_table(result: dict, title: str = "") -> str:
             f"{r['median_time_to_success']:.2f} | {r['targets']:.2f} | {r['final_angle']:.2f} | "
             f"{r['drops_per_100']:.1f} | {r['timeouts_per_100']:.1f} |"
         )
+    a = result["all"]
+    if "reached_any" in a:
+        lines += ["", f"Within the success tolerance of the first target at some moment, said "
+                  f"done or not (all seeds): {a['reached_any']:.2f} of the episodes; closest "
+                  f"approach {a['closest_angle']:.2f} rad on average."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
