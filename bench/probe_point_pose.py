@@ -84,24 +84,14 @@ def angle(r: torch.Tensor) -> torch.Tensor:
 
 def principal_frame_error(clouds, labels, base_rot_t, icp: int = 0) -> torch.Tensor:
     """[T·N] angle (rad) between the true rotation of the object against the goal (the
-    label's) and the classical estimate that ``point_goal_rotation`` appends: the rotation
-    between the principal frames of the object's cloud and the goal's, taken from the base
-    frame, where the clouds are, back to the world, where the label is."""
-    from dexrl.learners.point_student import (
-        object_to_goal,
-        principal_frames,
-        refine_goal_rotation,
-        source_blocks,
-    )
+    label's) and the classical estimate that ``point_goal_rotation`` appends (refined with
+    ``point_goal_icp`` = ``icp``): the student's own encoder computes it, from the base
+    frame, where the clouds are; it is taken back to the world, where the label is."""
+    from dexrl.learners.point_student import PointEncoder
 
-    pts = clouds.flatten(0, 1).unflatten(-1, (-1, 4))
-    xyz, src = pts[..., :3], pts[..., 3].round().long()
-    frames = principal_frames(xyz, src, 3)
-    rel = object_to_goal(frames)
-    if icp:
-        s1, n1, s2, n2 = source_blocks(src)  # stage 1's clouds: one block per source
-        rel = refine_goal_rotation(xyz[..., s1 : s1 + n1, :], xyz[..., s2 : s2 + n2, :],
-                                   frames, icp)  # fmt: skip
+    enc = PointEncoder(4, 3, (1,), normalize=False, goal_rotation=True, goal_icp=icp)
+    with torch.no_grad():
+        rel = enc(clouds.flatten(0, 1))[..., -9:].unflatten(-1, (3, 3))
     rel = base_rot_t.T @ rel @ base_rot_t  # p_base = R_baseᵀ (p − b), R_base = base_rot_tᵀ
     return angle(label_rotation(labels).transpose(-1, -2) @ rel)
 

@@ -37,9 +37,10 @@ import torch
 from dexrl.eval import reorient as ev
 from dexrl.learners import rsl_ppo
 from dexrl.pretrained import open_target
-from dexrl.tasks.rotations import quat_angle, quat_conj, quat_mul
+from dexrl.tasks.rotations import quat_angle
 
 BANDS = list(zip(ev.ANGLE_BANDS[:-1], ev.ANGLE_BANDS[1:], strict=True))
+NAMES = [f"{lo:.2f}–{hi:.2f}" for lo, hi in BANDS]
 
 
 def _env(run, worlds: int, seed: int, steps_per_target: int, lookahead: float | None = None):
@@ -49,53 +50,26 @@ def _env(run, worlds: int, seed: int, steps_per_target: int, lookahead: float | 
     return env, ev.PolicyActor(run.learner_module().load_actor(run, env, None))
 
 
-def _to_target(env) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each world's angle [N] and unit axis [N, 3] (world frame) from its cube to its target."""
-    o = env.task.obj_qadr
-    r = quat_mul(env.task.target_quat, quat_conj(env.sim.qpos[:, o + 3 : o + 7].float()))
-    r = r * torch.where(r[:, :1] < 0, -1.0, 1.0)
-    v = r[:, 1:]
-    return 2 * torch.atan2(v.norm(dim=-1), r[:, 0]), v / v.norm(dim=-1, keepdim=True).clamp(1e-9)
-
-
 def episodes(run, worlds: int, seeds, count: int, steps_per_target: int,
              lookahead: float | None = None) -> dict:  # fmt: skip
-    """``count`` episodes per seed → per episode: the first target's angle and axis at the
-    reset, the consecutive successes and whether it ended by a drop."""
-    ang, axis, cs, drop = [], [], [], []
+    """``count`` episodes per seed (the protocol's loop, :func:`dexrl.eval.reorient.run_episodes`)
+    → its per-episode arrays, all seeds concatenated (``first_target_angle``,
+    ``first_target_axis``, ``consecutive_successes``, ``end_reason``, ...)."""
+    eps = []
     for seed in seeds:
+        torch.manual_seed(seed)
         env, actor = _env(run, worlds, seed, steps_per_target, lookahead)
-        quota = torch.full((worlds,), count // worlds, dtype=torch.long)
-        quota[: count % worlds] += 1
-        got = torch.zeros(worlds, dtype=torch.long)
-        a0, x0 = (t.clone() for t in _to_target(env))
-        actor.reset(None)
-        obs = env.get_observations()
-        while (got < quota).any():
-            with torch.inference_mode():
-                obs, _, done, ex = env.step(actor(obs))
-            ended = (done & (got < quota)).nonzero().flatten()
-            if ended.numel():
-                ang.append(a0[ended])
-                axis.append(x0[ended])
-                cs.append(ex["final_metrics"]["consecutive_successes"][ended])
-                drop.append(ex["end_reason"][ended] == 1)
-                got[ended] += 1
-            if done.any():
-                a, x = _to_target(env)
-                a0[done], x0[done] = a[done], x[done]
-            with torch.inference_mode():
-                actor.reset(done)
+        eps.append(ev.run_episodes(env, actor, count))
         env.close()
-    cat = lambda xs: torch.cat(xs).float().numpy()  # noqa: E731
-    return {"angle": cat(ang), "axis": cat(axis), "cs": cat(cs), "drop": cat(drop) > 0}
+    return {k: np.concatenate([e[k] for e in eps]) for k in eps[0]}
 
 
 def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
     """One batch's angle to target at every step of its first target (NaN once a world's
     first target or episode is over) and each world's start angle."""
     env, actor = _env(run, worlds, seed, steps_per_target)
-    a0, _ = _to_target(env)
+    o = env.task.obj_qadr
+    a0 = quat_angle(env.sim.qpos[:, o + 3 : o + 7].float(), env.task.target_quat)
     alive = torch.ones(worlds, dtype=torch.bool)
     first = env.task.target_quat.clone()
     hist, parked = [], []
@@ -105,7 +79,6 @@ def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
         with torch.inference_mode():
             obs, _, done, _ = env.step(actor(obs))
         alive &= ~done & (env.task.target_quat == first).all(-1)
-        o = env.task.obj_qadr
         angle = quat_angle(env.sim.qpos[:, o + 3 : o + 7].float(), first)
         hist.append(torch.where(alive, angle, torch.nan))
         share = env.task.ctrl_at_limit().float().mean(-1)
@@ -115,8 +88,17 @@ def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
             "at_limit": torch.stack(parked).numpy()}  # fmt: skip
 
 
-def _band(angle: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    return (angle >= lo) & ((angle < hi) if hi < math.pi else (angle <= hi + 1e-6))
+def _over_time(tr: dict, key: str, marks: list[int]):
+    """Per start band with worlds: its name, world count, the mean of ``tr[key]`` at each
+    step of ``marks`` over the worlds still on their first target, and those rows [T, k]."""
+    for (lo, hi), name in zip(BANDS, NAMES, strict=True):
+        s = ev.in_band(tr["start"], lo, hi)
+        if not s.any():
+            continue
+        h = tr[key][:, s]
+        with np.errstate(all="ignore"):
+            means = [np.nanmean(h[t]) if np.isfinite(h[t]).any() else np.nan for t in marks]
+        yield name, int(s.sum()), means, h
 
 
 def main(argv=None) -> int:
@@ -143,36 +125,33 @@ def main(argv=None) -> int:
         if not 0 < v <= math.pi:
             p.error(f"--lookahead must be in (0, π] rad, got {v}")
     torch.set_num_threads(a.threads)
-    names = [f"{lo:.2f}–{hi:.2f}" for lo, hi in BANDS]
     for target in a.runs:
         run, _ = open_target(target)
         print(f"\n## {target} ({len(a.seeds)} seeds × {a.episodes} episodes, mean actions)\n")
         print("| steps per target | lookahead (rad) | consecutive successes | drops / 100 | "
-              + " | ".join(f"first target reached, {n} rad" for n in names) + " |")  # fmt: skip
+              + " | ".join(f"first target reached, {n} rad" for n in NAMES) + " |")  # fmt: skip
         print("|---|---|---|---|" + "---|" * len(BANDS))
         last = None
         rows = [(spt, None) for spt in a.steps_per_target]
         rows += [(a.steps_per_target[0], v) for v in a.lookahead]
         for spt, look in rows:
             ep = episodes(run, a.worlds, a.seeds, a.episodes, spt, look)
-            ok = ep["cs"] >= 1
-            cells = []
-            for lo, hi in BANDS:
-                s = _band(ep["angle"], lo, hi)
-                cells.append(f"{ok[s].mean():.2f} of {int(s.sum())}" if s.any() else "–")
-            print(f"| {spt} | {look or '–'} | {ep['cs'].mean():.3f} | "
-                  f"{100 * ep['drop'].mean():.1f} | "
-                  + " | ".join(cells) + " |")  # fmt: skip
-            last = last or ep
+            cells = [f"{b['reached']:.2f} of {b['episodes']}" if b["episodes"] else "–"
+                     for b in ev.by_first_angle(ep)]  # fmt: skip
+            drops = 100 * (ep["end_reason"] == 1).mean()
+            print(f"| {spt} | {look or '–'} | {ep['consecutive_successes'].mean():.3f} | "
+                  f"{drops:.1f} | " + " | ".join(cells) + " |")  # fmt: skip
+            if last is None:
+                last = ep
         print(
             "\nFirst target reached by the world axis its rotation is closest to "
             f"({a.steps_per_target[0]} steps per target):\n"
         )
         print("| band (rad) | x | y | z (palm normal) |\n|---|---|---|---|")
-        dom = np.abs(last["axis"]).argmax(1)
-        ok = last["cs"] >= 1
-        for (lo, hi), n in zip(BANDS, names, strict=True):
-            s = _band(last["angle"], lo, hi)
+        dom = np.abs(last["first_target_axis"]).argmax(1)
+        ok = last["consecutive_successes"] >= 1
+        for (lo, hi), n in zip(BANDS, NAMES, strict=True):
+            s = ev.in_band(last["first_target_angle"], lo, hi)
             cells = [f"{ok[s & (dom == d)].mean():.2f} of {int((s & (dom == d)).sum())}"
                      if (s & (dom == d)).any() else "–" for d in range(3)]  # fmt: skip
             print(f"| {n} | " + " | ".join(cells) + " |")
@@ -186,27 +165,15 @@ def main(argv=None) -> int:
         print("| start band (rad) | worlds | " + " | ".join(f"step {t}" for t in marks)
               + " | median smallest angle |")  # fmt: skip
         print("|---|---|" + "---|" * (len(marks) + 1))
-        for (lo, hi), n in zip(BANDS, names, strict=True):
-            s = _band(tr["start"], lo, hi)
-            if not s.any():
-                continue
-            h = tr["angle"][:, s]
-            with np.errstate(all="ignore"):
-                means = [np.nanmean(h[t]) if np.isfinite(h[t]).any() else np.nan for t in marks]
-                smallest = np.nanmin(np.where(np.isfinite(h), h, np.inf), 0)
-            print(f"| {n} | {int(s.sum())} | " + " | ".join(f"{m:.2f}" for m in means)
+        for n, k, means, h in _over_time(tr, "angle", marks):
+            smallest = np.nanmin(np.where(np.isfinite(h), h, np.inf), 0)
+            print(f"| {n} | {k} | " + " | ".join(f"{m:.2f}" for m in means)
                   + f" | {np.median(smallest):.2f} |")  # fmt: skip
         print("\nShare of joint targets parked at a limit, same worlds and steps:\n")
         print("| start band (rad) | worlds | " + " | ".join(f"step {t}" for t in marks) + " |")
         print("|---|---|" + "---|" * len(marks))
-        for (lo, hi), n in zip(BANDS, names, strict=True):
-            s = _band(tr["start"], lo, hi)
-            if not s.any():
-                continue
-            h = tr["at_limit"][:, s]
-            with np.errstate(all="ignore"):
-                means = [np.nanmean(h[t]) if np.isfinite(h[t]).any() else np.nan for t in marks]
-            print(f"| {n} | {int(s.sum())} | " + " | ".join(f"{m:.2f}" for m in means) + " |")
+        for n, k, means, _ in _over_time(tr, "at_limit", marks):
+            print(f"| {n} | {k} | " + " | ".join(f"{m:.2f}" for m in means) + " |")
     return 0
 
 

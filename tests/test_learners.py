@@ -173,21 +173,27 @@ def test_eval_quota_is_unbiased():
 
 
 def test_eval_first_target_angle_per_episode():
-    """Each episode is credited with the angle its own first target had at its reset (the
-    task's stored angle when the episode began, not when it ended), and the bands count
-    the share of first targets reached."""
+    """Each episode is credited with the turn from the cube to its first target as they
+    were at its reset (not when it ended, after a success drew another target), and the
+    bands count the share of first targets reached."""
     import math
 
     from dexrl.eval.reorient import ZeroActor, by_first_angle, run_episodes, summarise
+
+    def about_z(angle):
+        return torch.tensor([[math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)]])
+
+    starts = [0.5, 0.6, 2.5]  # each episode's first target, turned about z from the cube
 
     class Env:
         num_envs, num_actions = 1, 1
 
         def __init__(self):
             self.t = 0
-            self.task = type("T", (), {"obj_qadr": 0})()
-            self.task.prev_angle = torch.tensor([0.5])  # the first episode's start
-            self.sim = type("S", (), {"qpos": torch.zeros(1, 7, dtype=torch.float64)})()
+            self.task = type("T", (), {"obj_qadr": 0, "target_quat": about_z(starts[0])})()
+            qpos = torch.zeros(1, 7, dtype=torch.float64)
+            qpos[0, 3] = 1.0  # the cube at the identity
+            self.sim = type("S", (), {"qpos": qpos})()
 
         def get_observations(self):
             return TensorDict({}, batch_size=[1])
@@ -195,8 +201,9 @@ def test_eval_first_target_angle_per_episode():
         def step(self, a):
             self.t += 1
             done = torch.tensor([self.t % 2 == 0])  # 2-step episodes
-            # the progress reference moves during an episode; a reset stores the next start
-            self.task.prev_angle = torch.tensor([9.0 if not done[0] else 0.5 + self.t])
+            # mid-episode a new target is drawn; a reset draws the next episode's first one
+            k = self.t // 2
+            self.task.target_quat = about_z(3.0 if not done[0] else starts[min(k, 2)])
             ex = {
                 "final_metrics": {"consecutive_successes": torch.tensor([float(self.t < 3)])},
                 "final_episode_length": torch.tensor([2]),
@@ -205,10 +212,11 @@ def test_eval_first_target_angle_per_episode():
             return TensorDict({}, batch_size=[1]), torch.zeros(1), done, ex
 
     ep = run_episodes(Env(), ZeroActor(1), 3)
-    assert ep["first_target_angle"].tolist() == [0.5, 2.5, 4.5]
+    assert ep["first_target_angle"] == pytest.approx(starts, abs=1e-6)
+    assert abs(ep["first_target_axis"][:, 2]).tolist() == pytest.approx([1.0] * 3)
     bands = summarise(ep)["first_target_by_angle"]
-    assert [b["episodes"] for b in bands] == [1, 0, 1]  # 4.5 rad lies in no band
-    assert bands[0]["reached"] == 1.0 and math.isnan(bands[1]["reached"])
+    assert [b["episodes"] for b in bands] == [2, 0, 1]
+    assert bands[0]["reached"] == 0.5 and math.isnan(bands[1]["reached"])
     assert bands[2]["reached"] == 0.0
     assert by_first_angle({"first_target_angle": None}) == []
 

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from dexrl.runs.common import atomic_write_text
+from dexrl.tasks.rotations import turn_between
 
 PAPER_SEEDS = (42, 663, 9049)
 PAPER_EPISODES = 100
@@ -81,21 +82,25 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
     """Roll ``actor`` in ``env`` until ``episodes`` episodes ended → per-episode arrays.
 
     Returns ``consecutive_successes`` [E], ``episode_steps`` [E], ``end_reason`` [E] (int,
-    see :class:`dexrl.envs.core.EndReason`), ``first_target_angle`` [E] (rad: the angle from
-    the cube's start to the episode's first target, where the task keeps it) and
+    see :class:`dexrl.envs.core.EndReason`), ``first_target_angle`` [E] (rad) and
+    ``first_target_axis`` [E, 3] (world frame): the shortest turn from the cube at the reset
+    to the episode's first target (None where the task has no ``target_quat``), and
     ``positions`` [P, 3] (object, palm frame).
     """
     n = env.num_envs
     quota = torch.full((n,), episodes // n, dtype=torch.long)
     quota[: episodes % n] += 1
     count = torch.zeros(n, dtype=torch.long)
-    cs, steps, reason, pos, first = [], [], [], [], []
+    cs, steps, reason, pos, first_angle, first_axis = [], [], [], [], [], []
     o = env.task.obj_qadr
     actor.reset(None)
     obs = env.get_observations()
-    # the angle to target that the task stores at every reset (its progress term's reference)
-    task_angle = getattr(env.task, "prev_angle", None)
-    start_angle = None if task_angle is None else task_angle.clone()
+
+    def first_turn():  # from each world's cube to its target, read just after a reset
+        return turn_between(env.sim.qpos[:, o + 3 : o + 7].float(), env.task.target_quat.float())
+
+    track = hasattr(env.task, "target_quat")
+    start = first_turn() if track else None
     t = 0
     while (count < quota).any():
         active = count < quota
@@ -110,9 +115,11 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
             cs.append(ex["final_metrics"]["consecutive_successes"][ended])
             steps.append(ex["final_episode_length"][ended])
             reason.append(ex["end_reason"][ended].long())
-            if start_angle is not None:
-                first.append(start_angle[ended].clone())
-                start_angle[ended] = env.task.prev_angle[ended]  # the next episode's
+            if track:
+                first_angle.append(start[0][ended].clone())
+                first_axis.append(start[1][ended].clone())
+                now = first_turn()  # the next episodes' first targets, drawn at their resets
+                start[0][ended], start[1][ended] = now[0][ended], now[1][ended]
             count[ended] += 1
         with torch.inference_mode():
             actor.reset(done)
@@ -120,7 +127,8 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
         "consecutive_successes": torch.cat(cs).float().numpy(),
         "episode_steps": torch.cat(steps).float().numpy(),
         "end_reason": torch.cat(reason).numpy(),
-        "first_target_angle": torch.cat(first).float().numpy() if first else None,
+        "first_target_angle": torch.cat(first_angle).numpy() if first_angle else None,
+        "first_target_axis": torch.cat(first_axis).numpy() if first_axis else None,
         "positions": torch.cat(pos).numpy() if pos else np.zeros((0, 3), np.float32),
     }
 
@@ -128,6 +136,11 @@ def run_episodes(env, actor, episodes: int, *, record_every: int = 2) -> dict:
 ANGLE_BANDS = (0.0, math.pi / 3, 2 * math.pi / 3, math.pi)
 """Bands of the first target's angle (rad) in which the protocol's report counts the share
 of first targets reached: uniform SO(3) targets fall in them 6 %, 33 % and 61 % of the time."""
+
+
+def in_band(angle: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``lo`` ≤ angle < ``hi`` (≤ ``hi`` for the last band, which ends at π)."""
+    return (angle >= lo) & ((angle < hi) if hi < math.pi else (angle <= hi + 1e-6))
 
 
 def by_first_angle(ep: dict) -> list[dict]:
@@ -139,7 +152,7 @@ def by_first_angle(ep: dict) -> list[dict]:
     reached = ep["consecutive_successes"] >= 1
     rows = []
     for lo, hi in zip(ANGLE_BANDS[:-1], ANGLE_BANDS[1:], strict=True):
-        sel = (angle >= lo) & ((angle < hi) if hi < math.pi else (angle <= hi + 1e-6))
+        sel = in_band(angle, lo, hi)
         k = int(sel.sum())
         rows.append({"lo": lo, "hi": hi, "episodes": k,
                      "reached": float(reached[sel].mean()) if k else float("nan")})  # fmt: skip

@@ -70,9 +70,9 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
             obs, _, done, ex = env.step(actor(obs))
         steps += 1
         m = ex["metrics"]  # this step's, before any reset (final_metrics copies them)
-        hit = (m["targets_reached"] > 0) & (first < 0)
         on_first = first < 0
-        closest[on_first] = torch.minimum(closest[on_first], m["angle_to_target"][on_first])
+        hit = (m["targets_reached"] > 0) & on_first
+        closest = torch.where(on_first, torch.minimum(closest, m["angle_to_target"]), closest)
         first[hit] = steps[hit]
         ended = (done & active).nonzero().flatten()
         if ended.numel():

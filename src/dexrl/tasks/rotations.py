@@ -78,17 +78,25 @@ def yaw_quat(angle: torch.Tensor) -> torch.Tensor:
     return axis_angle_quat(axis, angle)
 
 
+def turn_between(current: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The shortest world-frame turn from ``current`` to ``target`` ([n, 4] wxyz each): its
+    angle [n] in [0, π] (rad) and unit axis [n, 3] (any unit axis where the angle is 0)."""
+    r = quat_mul(target, quat_conj(current))
+    r = r * torch.where(r[:, :1] < 0, -1.0, 1.0).to(r.dtype)  # the shorter way round
+    v = r[:, 1:]
+    norm = v.norm(dim=-1)
+    return 2.0 * torch.atan2(norm, r[:, 0]), v / norm[:, None].clamp(min=1e-12)
+
+
 def toward_quat(current: torch.Tensor, target: torch.Tensor, max_angle: float) -> torch.Tensor:
     """Orientations [n, 4] (wxyz) on the shortest rotation from ``current`` to ``target``
     ([n, 4] each), at most ``max_angle`` (rad) from ``current``: ``target`` itself where it
     is within ``max_angle``, else the point of the geodesic that far along (a "carrot")."""
-    r = quat_mul(target, quat_conj(current))  # world-frame turn from current to target
-    r = r * torch.where(r[:, :1] < 0, -1.0, 1.0).to(r.dtype)  # the shorter way round
-    angle = 2.0 * torch.atan2(r[:, 1:].norm(dim=-1), r[:, 0])
+    angle, axis = turn_between(current, target)
     far = angle > max_angle
     if not far.any():
         return target
-    step = quat_mul(axis_angle_quat(r[:, 1:], torch.full_like(angle, max_angle)), current)
+    step = quat_mul(axis_angle_quat(axis, torch.full_like(angle, max_angle)), current)
     return torch.where(far[:, None], step, target)
 
 
