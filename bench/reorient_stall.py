@@ -36,7 +36,7 @@ import torch
 
 from dexrl.eval import reorient as ev
 from dexrl.learners import rsl_ppo
-from dexrl.pretrained import open_target
+from dexrl.pretrained import eval_task_config, open_target
 from dexrl.tasks.rotations import quat_angle
 
 BANDS = list(zip(ev.ANGLE_BANDS[:-1], ev.ANGLE_BANDS[1:], strict=True))
@@ -44,8 +44,8 @@ NAMES = [f"{lo:.2f}–{hi:.2f}" for lo, hi in BANDS]
 
 
 def _env(run, worlds: int, seed: int, steps_per_target: int, lookahead: float | None = None):
-    cfg = replace(run.cfg.task, target_max_angle=math.pi, curriculum_step=0.0,
-                  steps_per_target=steps_per_target, target_lookahead=lookahead)  # fmt: skip
+    cfg = replace(eval_task_config(run.cfg.task), steps_per_target=steps_per_target,
+                  target_lookahead=lookahead)  # fmt: skip
     env = rsl_ppo.make_env(run, worlds, seed, threads=1, task_cfg=cfg)
     return env, ev.PolicyActor(run.learner_module().load_actor(run, env, None))
 

@@ -352,3 +352,80 @@ def test_pose_term_and_ctrl_at_limit_follow_the_joint_targets():
     assert "metrics/ctrl_at_limit" in extras["log"]
     with pytest.raises(ValueError):
         ReorientConfig(weights={**ReorientConfig().weights, "posture": 1.0})
+
+
+def test_relative_leak_pulls_the_joint_targets_back_to_the_grasp():
+    """relative_leak: ctrl ← ctrl + step·a − leak·(ctrl − grasp); with a = 0 each target's
+    distance from the grasp posture shrinks by (1 − leak) per step, and at a = 1 it settles at
+    step / leak above it (or at the limit, whichever is nearer)."""
+    cfg = ReorientConfig(reset_posture="grasp", grasp_noise=0.0, action_mode="relative",
+                         relative_leak=0.1)  # fmt: skip
+    env = ReorientVecEnv(4, "shadow-like", cfg, seed=0, nthread=1)
+    t = env.task
+    t.ctrl = t.ctrl_lo.expand_as(t.ctrl).clone()  # every target parked at its lower limit
+    dev0 = t.ctrl - t.grasp_ctrl
+    t.action_to_ctrl(torch.zeros(4, t.num_actions))
+    torch.testing.assert_close(t.ctrl - t.grasp_ctrl, 0.9 * dev0)
+    for _ in range(200):
+        t.action_to_ctrl(torch.ones(4, t.num_actions))
+    want = torch.minimum(t.grasp_ctrl + cfg.relative_step / cfg.relative_leak, t.ctrl_hi)
+    torch.testing.assert_close(t.ctrl, want.expand_as(t.ctrl), atol=1e-4, rtol=0)
+    # the default is the pure integrator: nothing pulls a parked target back
+    plain = ReorientVecEnv(4, "shadow-like", replace(cfg, relative_leak=0.0), seed=0, nthread=1)
+    p = plain.task
+    p.ctrl = p.ctrl_lo.expand_as(p.ctrl).clone()
+    p.action_to_ctrl(torch.zeros(4, p.num_actions))
+    torch.testing.assert_close(p.ctrl, p.ctrl_lo.expand_as(p.ctrl))
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="relative_leak"):
+            ReorientConfig(relative_leak=bad)
+
+
+def test_reset_cache_records_held_states_and_resets_worlds_from_them():
+    """reset_cache_size: worlds that have held the cube for reset_cache_min_steps are recorded
+    (one world in 64 per step); once a quarter full, resets start from recorded states (joint
+    and cube positions and velocities, joint targets) with a new target from the cached cube;
+    evaluation configs turn it off."""
+    from dexrl.pretrained import eval_task_config
+
+    cfg = ReorientConfig(reset_posture="grasp", action_mode="relative", reset_cache_size=32,
+                         reset_cache_prob=1.0, reset_cache_min_steps=3)  # fmt: skip
+    env = ReorientVecEnv(64, "shadow-like", cfg, seed=0, nthread=1)
+    t, cache = env.task, env.task.reset_cache
+    assert t.cache_per_step == 1
+    zero = torch.zeros(64, env.num_actions)
+    for _ in range(2):
+        env.step(zero)
+    assert cache.count == 0  # nobody has held the cube for 3 steps yet
+    env.step(zero)
+    st = env.state()
+    j = t.joint_lo.numel()
+    row = cache.rows[0]
+    match = (st.joint_pos - row[:j]).abs().amax(-1) < 1e-6
+    assert cache.count == 1 and match.sum() == 1
+    w = int(match.nonzero()[0, 0])
+    torch.testing.assert_close(row[2 * j : 2 * j + 7], torch.cat((st.obj_pos[w], st.obj_quat[w])))
+    torch.testing.assert_close(row[2 * j + 13 :], t.ctrl[w])
+    for _ in range(7):
+        env.step(zero)
+    assert cache.count == 8  # a quarter of 32: resets now come from the cache
+    ids = torch.arange(4)
+    env.reset_rows(ids)
+    st = env.state()
+    cached = cache.rows[: cache.count]
+    for i in ids.tolist():
+        hit = (cached[:, :j] - st.joint_pos[i]).abs().amax(-1) < 1e-5
+        assert hit.any(), "a reset row is not a cached state"
+        r = cached[hit][0]
+        torch.testing.assert_close(t.ctrl[i], r[2 * j + 13 :])
+        torch.testing.assert_close(st.obj_angvel[i], r[2 * j + 10 : 2 * j + 13])
+        assert t.episode_steps[i] == 0 and t.start_z[i] == t.start_pos[2]
+    assert t.cached_start[:4].all() and not t.cached_start[4:].any()
+    # the protocol's config has no cache
+    assert eval_task_config(cfg).reset_cache_size == 0
+    assert (
+        ReorientVecEnv(4, "shadow-like", eval_task_config(cfg), nthread=1).task.reset_cache is None
+    )
+    for bad in ({"reset_cache_size": -1}, {"reset_cache_prob": 1.5}):
+        with pytest.raises(ValueError, match="reset_cache"):
+            ReorientConfig(**bad)

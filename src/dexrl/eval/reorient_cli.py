@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from dexrl.pretrained import open_target
+from dexrl.pretrained import eval_task_config, open_target
 from dexrl.runtime import CheckpointError
 
 
@@ -91,8 +91,8 @@ def evaluate_run(target, policy="trained", seeds=(42, 663, 9049), episodes=100, 
     threads = threads or os.cpu_count() or 1
     torch.set_num_threads(threads)
     run, out_dir = open_target(target)
-    # the protocol (π): targets uniform on SO(3), whatever curriculum training used
-    task_cfg = replace(run.cfg.task, target_max_angle=target_max_angle, curriculum_step=0.0)
+    # the protocol (π): targets uniform on SO(3), whatever curriculum and resets training used
+    task_cfg = replace(eval_task_config(run.cfg.task), target_max_angle=target_max_angle)
     n = max(1, min(num_envs, episodes))
     ck_path = checkpoint
 

@@ -43,9 +43,14 @@ METRICS = "metrics.csv"
 
 _SEGMENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
-EVAL_FIELDS: dict[str, Any] = {"curriculum_step": 0.0, "target_max_angle": math.pi}
+EVAL_FIELDS: dict[str, Any] = {
+    "curriculum_step": 0.0,
+    "target_max_angle": math.pi,
+    "reset_cache_size": 0,
+}
 """Task-config fields set for evaluation wherever a task config has them: no training
-curriculum, targets over the whole task (for reorientation: uniform on SO(3), the protocol)."""
+curriculum, targets over the whole task (for reorientation: uniform on SO(3), the protocol),
+resets from the task's own start distribution (no cache of training states)."""
 
 
 # ------------------------------------------------------------------------------------ names

@@ -43,6 +43,34 @@ class ReorientState:
     touch: torch.Tensor  # [N, F]
 
 
+class ResetCache:
+    """A ring buffer of mid-episode states [size, W] (joint and cube positions and velocities,
+    joint targets) recorded from the training worlds, to reset worlds from.
+
+    Written here because it is a few tensor writes on the task's own layout; no library keeps
+    per-world MuJoCo states for resets (Isaac Lab's Shadow cube task resets from scratch)."""
+
+    def __init__(self, size: int, width: int, device: torch.device) -> None:
+        self.rows = torch.zeros((size, width), device=device)
+        self.count = 0
+        self.next = 0
+
+    @property
+    def size(self) -> int:
+        return self.rows.shape[0]
+
+    def add(self, rows: torch.Tensor) -> None:
+        k = rows.shape[0]
+        idx = (self.next + torch.arange(k, device=rows.device)) % self.size
+        self.rows[idx] = rows
+        self.next = (self.next + k) % self.size
+        self.count = min(self.size, self.count + k)
+
+    def draw(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        idx = torch.randint(0, self.count, (n,), generator=generator, device=self.rows.device)
+        return self.rows[idx]
+
+
 class ReorientTask(TargetCurriculum):
     """Targets, counters and the maths of the reorientation task for N worlds."""
 
@@ -115,6 +143,14 @@ class ReorientTask(TargetCurriculum):
         self.episode_steps = torch.zeros(n, dtype=torch.long, device=dev)
         self.last_action = torch.zeros((n, model.nu), device=dev)
         self.ctrl = torch.zeros((n, model.nu), device=dev)
+        self.nv = model.nv
+        size = int(self.cfg.reset_cache_size)
+        j = self.joint_lo.numel()
+        self.reset_cache = ResetCache(size, 2 * j + 13 + model.nu, dev) if size else None
+        self.cached_start = torch.zeros(n, dtype=torch.bool, device=dev)
+        """Worlds whose episode started from the reset cache."""
+        self.cache_per_step = max(1, n // 64)
+        """Worlds recorded into the reset cache per control step (at most)."""
 
     # ---------------------------------------------------------------------------- reading
     def read(self, sim) -> ReorientState:
@@ -182,25 +218,65 @@ class ReorientTask(TargetCurriculum):
             ctrl = torch.clamp(ctrl, self.ctrl_lo, self.ctrl_hi)
         pos = self.start_pos + (rand(n, 3) * 2 - 1) * cfg.start_pos_noise
         quat = random_quat(n, generator, dtype=torch.float32, device=dev)
-        self.target_quat[ids] = self.sample_targets(quat, generator)
-        self.remember_angle(quat, ids)
-        self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
         self.consecutive_successes[ids] = 0
         self.episode_steps[ids] = 0
         self.last_action[ids] = 0
+        start_z, qvel = pos[:, 2], None
+        self.cached_start[ids] = False
+        cache = self.reset_cache
+        if cache is not None and cache.count >= max(1, cache.size // 4):
+            take = (rand(n) < cfg.reset_cache_prob).nonzero().flatten()
+            if take.numel():
+                q, pos, quat, ctrl, qvel = self._from_cache(cache.draw(take.numel(), generator),
+                                                            take, q, pos, quat, ctrl)  # fmt: skip
+                # a drop is judged from the nominal start height, not the cached cube's
+                start_z = start_z.clone()
+                start_z[take] = self.start_pos[2]
+                self.cached_start[ids[take]] = True
+        self.target_quat[ids] = self.sample_targets(quat, generator)
+        self.remember_angle(quat, ids)
+        self.start_z[ids] = start_z
         self.ctrl[ids] = ctrl
         o = self.obj_qadr
         cols = torch.cat((self.joint_qadr, torch.arange(o, o + 7, device=dev)))
-        return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl)
+        return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl, qvel=qvel)
+
+    def _from_cache(self, rows, take, q, pos, quat, ctrl):
+        """Rows ``take`` of a reset replaced by cached states; the full qvel [n, nv]."""
+        j, dev = self.joint_lo.numel(), self.device
+        q, pos, quat, ctrl = q.clone(), pos.clone(), quat.clone(), ctrl.clone()
+        q[take], qd = rows[:, :j], rows[:, j : 2 * j]
+        pos[take], quat[take] = rows[:, 2 * j : 2 * j + 3], rows[:, 2 * j + 3 : 2 * j + 7]
+        ctrl[take] = rows[:, 2 * j + 13 :]
+        qvel = torch.zeros((q.shape[0], self.nv), device=dev)
+        qvel[take[:, None], self.joint_dadr[None, :]] = qd
+        d = self.obj_dadr
+        qvel[take, d : d + 6] = rows[:, 2 * j + 7 : 2 * j + 13]
+        return q, pos, quat, ctrl, qvel
+
+    def record(self, st: ReorientState, keep: torch.Tensor, generator: torch.Generator) -> None:
+        """Record up to :attr:`cache_per_step` of the worlds ``keep`` [N] (bool) into the
+        reset cache, chosen at random."""
+        ids = keep.nonzero().flatten()
+        if ids.numel() == 0:
+            return
+        pick = torch.randperm(ids.numel(), generator=generator, device=self.device)
+        ids = ids[pick[: self.cache_per_step]]
+        parts = (st.joint_pos, st.joint_vel, st.obj_pos, st.obj_quat, st.obj_linvel,
+                 st.obj_angvel, self.ctrl)  # fmt: skip
+        self.reset_cache.add(torch.cat([x[ids] for x in parts], -1))
 
     # ---------------------------------------------------------------------------- actions
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
         """action [N, A] in [−1, 1] → ctrl [N, A]: absolute joint targets, EMA-smoothed, or
-        relative steps from the current targets (``ReorientConfig.action_mode``)."""
+        relative steps from the current targets, optionally leaking toward the grasp posture
+        (``ReorientConfig.action_mode``, ``relative_leak``)."""
         a = torch.clamp(action, -1.0, 1.0)
         if self.cfg.action_mode == "relative":
             step = self.ctrl + self.cfg.relative_step * a
+            if self.cfg.relative_leak:
+                step = step - self.cfg.relative_leak * (self.ctrl - self.grasp_ctrl)
             self.ctrl = torch.maximum(torch.minimum(step, self.ctrl_hi), self.ctrl_lo)
         else:
             target = self.ctrl_lo + 0.5 * (a + 1.0) * (self.ctrl_hi - self.ctrl_lo)
@@ -256,6 +332,10 @@ class ReorientTask(TargetCurriculum):
         terminated = dropped | timeout | finished
         truncated = (self.episode_steps >= cfg.max_episode_steps) & ~terminated
         reason = end_reasons(truncated, finished=finished, timeout=timeout, drop=dropped)
+        if self.reset_cache is not None:
+            held = st.obj_pos[:, 2] >= self.start_z - 0.5 * cfg.drop_height
+            keep = held & ~terminated & (self.episode_steps >= cfg.reset_cache_min_steps)
+            self.record(st, keep, generator)
         metrics = {
             "angle_to_target": angle,
             "consecutive_successes": self.consecutive_successes.float(),
@@ -266,6 +346,7 @@ class ReorientTask(TargetCurriculum):
             # joint targets within 2.5 % of the range from a limit (a policy that stalls
             # parks its fingers there: bench/reorient_stall.py)
             "ctrl_at_limit": self.ctrl_at_limit().float().mean(-1),
+            "cached_start": self.cached_start.float(),
         }
         return StepResult(terms, terminated, truncated, reason, metrics)
 

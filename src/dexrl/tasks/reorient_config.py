@@ -70,8 +70,30 @@ class ReorientConfig:
     relative_step·a, clipped to the range, so that small actions keep the current grasp."""
     relative_step: float = 1.0 / 24.0
     """rad per control step at |a| = 1 (``action_mode="relative"``)."""
+    relative_leak: float = 0.0
+    """Leak of the relative integrator toward the grasp posture, per control step
+    (``action_mode="relative"``): ctrl ← ctrl + relative_step·a − leak·(ctrl − grasp ctrl), so
+    that a joint target stays away from the grasp posture only while the policy keeps pushing
+    it there (at |a| = 1 at most relative_step / leak rad away). 0 (the default): a pure
+    integrator. A departure, labelled: ``bench/reorient_stall.py`` shows trained policies park
+    most joint targets at a limit and hold them there; the leak makes letting go the default,
+    so that a finger left alone returns toward the grasp (a regrasp)."""
     action_ema: float = 0.3
     """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing); absolute actions only."""
+    reset_cache_size: int = 0
+    """States kept in a cache of mid-episode grasps to reset worlds from (0: off, the paper).
+    Each control step up to one world in 64 that has held the cube for at least
+    reset_cache_min_steps (not dropped, not ending, the cube less than half the drop height
+    below its start) is recorded: joint and cube positions and velocities and the joint
+    targets. Once the cache is a quarter full, each reset starts from a cached state with
+    probability reset_cache_prob, with a new target drawn from its cube's orientation. A
+    departure, labelled (Isaac Lab's Shadow cube discussions, OpenAI's "resets from saved
+    states"): trained policies stall with their fingers parked at the limits
+    (``bench/reorient_stall.py``); starting episodes in such postures makes leaving them,
+    a regrasp, part of what the policy must learn. Evaluation (``dexrl eval``, shipped
+    policies) always sets it to 0. The cache is not checkpointed: a resumed run refills it."""
+    reset_cache_prob: float = 0.5
+    reset_cache_min_steps: int = 20
     max_episode_steps: int = 8000
     """Time limit (truncation); 50 × 160 by default, so that only the task ends episodes."""
     target_max_angle: float = math.pi
@@ -134,6 +156,15 @@ class ReorientConfig:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         if self.relative_step <= 0:
             raise ValueError(f"relative_step must be > 0, got {self.relative_step}")
+        if self.reset_cache_size < 0 or self.reset_cache_min_steps < 0:
+            raise ValueError(
+                f"reset_cache_size and reset_cache_min_steps must be >= 0, got "
+                f"{self.reset_cache_size} and {self.reset_cache_min_steps}"
+            )
+        if not 0 <= self.reset_cache_prob <= 1:
+            raise ValueError(f"reset_cache_prob must be in [0, 1], got {self.reset_cache_prob}")
+        if not 0 <= self.relative_leak < 1:
+            raise ValueError(f"relative_leak must be in [0, 1), got {self.relative_leak}")
         # frozen: the checked weights, with a term left out by an older config at 0
         object.__setattr__(
             self,

@@ -83,12 +83,15 @@ class RotateZConfig:
     "relative": ctrl ← clip(ctrl + relative_step·a)."""
     relative_step: float = 1.0 / 24.0
     """rad per control step at |a| = 1 (``action_mode="relative"``)."""
+    relative_leak: float = 0.0
+    """Leak toward the grasp posture per control step, as ``ReorientConfig.relative_leak``."""
     action_ema: float = 0.3
     """ctrl ← α·target + (1 − α)·ctrl (absolute actions only)."""
     scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
 
     # read by ReorientTask.__init__; this task draws no targets (not a field: not settable)
     target_max_angle: ClassVar[float] = math.pi
+    reset_cache_size: ClassVar[int] = 0
 
     def __post_init__(self) -> None:
         check_finite(self)
@@ -110,6 +113,8 @@ class RotateZConfig:
             )
         if not 0 < self.action_ema <= 1 or self.relative_step <= 0:
             raise ValueError("action_ema must be in (0, 1] and relative_step > 0")
+        if not 0 <= self.relative_leak < 1:
+            raise ValueError(f"relative_leak must be in [0, 1), got {self.relative_leak}")
         if not 0 <= self.grasp_flex <= 1 or not 0 <= self.grasp_noise <= 1:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         check_weights(self.weights, REWARD_TERMS)
