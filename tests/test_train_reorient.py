@@ -337,3 +337,47 @@ def test_torchrun_two_processes(tmp_path):
     rows = _rows(run)
     assert [float(r["env_steps"]) for r in rows] == [48.0, 96.0]  # 4 envs × 6 steps × 2 ranks
     assert sorted(p.name for p in (root / "reorient").iterdir()) == ["d"]
+
+
+def test_fork_continues_a_run_under_changed_settings(run, tmp_path, capsys):
+    """--fork: a new run from the source's latest checkpoint and curve, its config changed by
+    --set and recorded; the source is untouched; shape changes and bad forks are refused."""
+    src_rows = _rows(run)
+    src_ck = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
+    args = ["train", "reorient", "--fork", str(run), "--run-dir", str(tmp_path), "--iterations",
+            "1", "--quiet", "--threads", "1"]  # fmt: skip
+    assert main([*args, "--name", "f", "--set", "reset_cache_size=64",
+                 "--set", "relative_leak=0.05"]) == 0  # fmt: skip
+    f = tmp_path / "reorient" / "f"
+    meta = json.loads((f / "run.json").read_text())
+    assert meta["config"]["task"]["reset_cache_size"] == 64
+    assert meta["config"]["task"]["relative_leak"] == 0.05
+    assert meta["forked_from"]["iteration"] == src_ck["iteration"]
+    assert meta["forked_from"]["sets"] == ["reset_cache_size=64", "relative_leak=0.05"]
+    assert meta["seed"] == 3 and meta["hand"] == "shadow-like"
+    rows = _rows(f)
+    its = [int(float(r["iteration"])) for r in rows]
+    assert its == list(range(1, src_ck["iteration"] + 2))  # the source's curve, then one more
+    n = src_ck["iteration"]
+    for mine, theirs in zip(rows[:n], src_rows[:n], strict=True):
+        assert mine["env_steps"] == theirs["env_steps"] and mine["reward"] == theirs["reward"]
+    assert float(rows[-1]["env_steps"]) > float(src_rows[src_ck["iteration"] - 1]["env_steps"])
+    assert torch.load(f / "checkpoints" / "latest.pt", weights_only=True)["iteration"] == (
+        src_ck["iteration"] + 1
+    )
+    # the source is untouched
+    assert (
+        torch.load(run / "checkpoints" / "latest.pt", weights_only=True)["iteration"]
+        == (src_ck["iteration"])
+    )
+    # refused before any folder exists: a shape change, no --set, no --name, an unknown key
+    capsys.readouterr()
+    for extra, msg in (
+        (["--name", "g", "--set", "policy_velocities=true"], "shape"),
+        (["--name", "g"], "at least one --set"),
+        (["--set", "relative_leak=0.1"], "--name"),
+        (["--name", "g", "--set", "no_such_key=1"], "no_such_key"),
+    ):
+        assert main([*args, *extra]) == 2
+        assert msg in capsys.readouterr().err
+        assert not (tmp_path / "reorient" / "g").exists()

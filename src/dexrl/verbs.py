@@ -77,11 +77,13 @@ def train(task: str, argv: list[str]) -> int:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--learner", default=None)
     pre.add_argument("--resume", default=None)
+    pre.add_argument("--fork", default=None)
     known, _ = pre.parse_known_args(argv)
     family = known.learner
     try:
-        if known.resume and family is None:  # a resumed run keeps its learner
-            family = lifecycle.Run.open(known.resume).learner
+        source = known.resume or known.fork
+        if source and family is None:  # a resumed or forked run keeps its learner
+            family = lifecycle.Run.open(source).learner
         parser = lifecycle.train_parser(task, family)
     except (lifecycle.CheckpointError, KeyError) as e:
         return _fail(f"train {task}", e.args[0] if e.args else e)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -239,6 +240,9 @@ def train_parser(task: str, learner: str | None = None) -> argparse.ArgumentPars
     p.add_argument("--run-dir", default="runs", help="root folder of runs")
     p.add_argument("--name", default=None, help="run name (default: a time stamp)")
     p.add_argument("--resume", default=None, metavar="RUN", help="continue this run folder")
+    p.add_argument("--fork", default=None, metavar="RUN",
+                   help="a new run (--name) that continues RUN's latest checkpoint (weights, "
+                        "optimiser, curriculum, curve) under RUN's settings changed by --set")  # fmt: skip
     p.add_argument("--backend", default="cpu", choices=["cpu", "warp"], help="physics backend")
     p.add_argument("--device", default="cpu", help="torch device: cpu | cuda | cuda:i")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
@@ -256,6 +260,14 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
 
     Under torchrun every rank builds the same config; rank 0 creates and claims the folder."""
     rank, _, world = distributed_info()
+    if getattr(args, "fork", None):
+        if args.resume:
+            raise ValueError("--fork and --resume exclude each other")
+        run = fork(args.fork, task, args.run_dir, args.name, args.sets,
+                   learner=getattr(args, "learner", None), write=rank == 0)  # fmt: skip
+        if rank == 0:
+            run.lock()
+        return run
     if args.resume:
         if args.sets:
             raise ValueError("--set cannot change a resumed run; start a new run instead")
@@ -291,4 +303,69 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
                      world_size=world, write=rank == 0, learner=args.learner)  # fmt: skip
     if rank == 0:
         run.lock()
+    return run
+
+
+def _shapes(task: str, hand: str, cfg) -> dict[str, tuple]:
+    """Observation groups' widths and the action count of the task's env under ``cfg``."""
+    env = registry.make_env(task, 1, hand, cfg, nthread=1)
+    try:
+        shapes = {k: tuple(v.shape[1:]) for k, v in env.observe().items()}
+        shapes["actions"] = (env.num_actions,)
+        return shapes
+    finally:
+        env.close()
+
+
+def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: str | None,
+         sets: list[str], *, learner: str | None = None, write: bool = True) -> Run:  # fmt: skip
+    """A new run ``ROOT/TASK/NAME`` that continues ``source``'s latest checkpoint under its
+    settings changed by ``sets`` (``dexrl train TASK --fork SOURCE --name NAME --set …``).
+
+    The new folder gets the source's checkpoint and metrics.csv (so that its curve starts
+    where the source's stood) and a run.json with the changed config, the source's hand,
+    learner, preset and seed, and ``forked_from`` (the source, its iteration and env steps, the
+    changes). Training then resumes it as any run. A change that alters the observation or
+    action shapes, an unknown key, a source of another task or learner, or a source without a
+    checkpoint is refused before the folder exists. Written here because rsl_rl and SB3 load
+    weights into a runner, not into a new run folder with its own config and curve."""
+    src = Run.open(source)
+    if src.task != task:
+        raise CheckpointError(f"'{source}' is a run of task '{src.task}', not '{task}'")
+    if learner not in (None, src.learner):
+        raise ValueError(f"'{source}' was trained by '{src.learner}', not '{learner}'")
+    if not sets:
+        raise ValueError("--fork needs at least one --set (else resume the run itself)")
+    if name is None:
+        raise ValueError("--fork needs --name for the new run")
+    ck_path = src.checkpoint_path()
+    if not ck_path.is_file():
+        raise CheckpointError(f"'{source}' has no checkpoint to fork ({ck_path})")
+    cfg = config_mod.apply_sets(src.cfg, sets)
+    ck = src.load_checkpoint()
+    if registry.get(task).batch:
+        before, after = _shapes(task, src.hand, src.cfg.task), _shapes(task, src.hand, cfg.task)
+        changed = {k for k in before.keys() | after.keys() if before.get(k) != after.get(k)}
+        if changed:
+            raise ValueError(
+                f"--set {' '.join(sets)} changes the shape of {sorted(changed)} "
+                f"({ {k: before.get(k) for k in changed} } → { {k: after.get(k) for k in changed} }): "
+                f"the checkpoint's networks would not fit; start a new run instead"
+            )
+    meta = src.meta
+    extra = {k: meta[k] for k in ("hand", "preset", "learner", "backend", "device",
+                                  "world_size") if k in meta}  # fmt: skip
+    extra["forked_from"] = {"run": str(source), "iteration": int(ck.get("iteration", 0)),
+                            "env_steps": int(ck.get("env_steps", 0)), "sets": list(sets)}  # fmt: skip
+    config = {"task": config_mod.to_dict(cfg.task), "learner": config_mod.to_dict(cfg.learner)}
+    if not write:
+        return Run(Path(root) / task / name, {"task": task, "seed": src.seed, "config": config,
+                                              **extra}, cfg)  # fmt: skip
+    path = common.new_run_dir(root, task, name)
+    new_meta = common.write_run_meta(path, task, config, src.seed, **extra)
+    run = Run(path, new_meta, cfg)
+    run.checkpoint_path().parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(ck_path, run.checkpoint_path())
+    if (src.dir / common.METRICS).is_file():
+        shutil.copy2(src.dir / common.METRICS, path / common.METRICS)
     return run
