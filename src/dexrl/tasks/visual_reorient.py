@@ -698,7 +698,9 @@ class VisualReorientTask(TargetCurriculum):
         (an alias, for distillation); with synthetic points also ``points`` ([N, P·4]: x, y, z
         in the base frame and the source, :mod:`dexrl.tasks.visual_points`) and ``student``
         (what the student senses besides the cloud: joint positions, joint targets, the last
-        action), ``student_pose`` (a diagnostic: ``student`` and the object's position and
+        action), ``student_vel`` (``student``, the joint velocities and the share of the
+        current target's time left: what a real hand also measures), ``student_pose`` (a
+        diagnostic: ``student`` and the object's position and
         orientation, the target's and their difference, what a perfect point encoder would
         read from the cloud) and ``pose_label`` (privileged, :func:`pose_label`: the label of
         a point student's auxiliary pose head)."""
@@ -746,6 +748,10 @@ class VisualReorientTask(TargetCurriculum):
         if self.clouds is not None:
             out["points"] = pts.flatten(1)
             out["student"] = torch.cat((jn, tn, last), -1)
+            # what a real hand also measures: the joint velocities (scaled as the teacher's)
+            # and the clock of the current target (the share of its time left)
+            out["student_vel"] = torch.cat((out["student"], 0.1 * st.joint_vel, left[:, None]),
+                                           -1)  # fmt: skip
             # a diagnostic: the student's senses plus what a perfect point encoder would
             # read from its cloud (the object's pose, the target, their difference)
             out["student_pose"] = torch.cat((out["student"], op, st.obj_quat, self.target_quat,
