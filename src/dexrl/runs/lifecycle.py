@@ -325,7 +325,9 @@ def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: st
     The new folder gets the source's checkpoint and metrics.csv (so that its curve starts
     where the source's stood) and a run.json with the changed config, the source's hand,
     learner, preset and seed, and ``forked_from`` (the source, its iteration and env steps, the
-    changes). Training then resumes it as any run. A change that alters the observation or
+    changes). Training then resumes it as any run. Only ``checkpoints/latest.pt`` and
+    ``metrics.csv`` are copied: a learner's side files (RLPD's replay buffers) start empty,
+    as they do when a run is resumed from a copy without them. A change that alters the observation or
     action shapes, an unknown key, a source of another task or learner, or a source without a
     checkpoint is refused before the folder exists. Written here because rsl_rl and SB3 load
     weights into a runner, not into a new run folder with its own config and curve."""
