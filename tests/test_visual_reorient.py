@@ -559,21 +559,26 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
         rsl_distill.Config(pose_weight=1.0)
 
 
-@pytest.mark.parametrize("icp", [0, 2])
-def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, capsys, icp):
+@pytest.mark.parametrize("icp,rule", [(0, "learned"), (2, "learned"), (2, "estimate")])
+def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, capsys, icp,
+                                                                    rule):  # fmt: skip
     """A student with centred, per-source pooling and the principal-axes goal estimate (the
     shipped student's point network; refined by ICP with ``icp`` > 0): its TorchScript gives
     the model's actions step by step, its recurrent state kept inside and cleared by
     reset(); ONNX, which has no eigendecomposition, is refused with the reason and no file.
     The traced ICP slices the object's and the goal's points where the env puts them, not
-    where the trace's zero input would."""
+    where the trace's zero input would. With ``done_rule=estimate`` the done action is ±1 by
+    the encoder's own rotation estimate, in PyTorch and in the export alike."""
     from dexrl.cli import main
     from dexrl.learners import rsl_distill, rsl_ppo
+    from dexrl.learners.point_student import rotation_angle
     from dexrl.runs.lifecycle import Run
 
+    done = ("done_action=true", "done_label=true", f"done_rule={rule}", "done_angle=1.5")
     _, sdir = _tiny_point_student(tmp_path, 1, "point_pooling=per-source",
                                   "point_centre_sources=true", "point_goal_rotation=true",
-                                  f"point_goal_icp={icp}")  # fmt: skip
+                                  f"point_goal_icp={icp}",
+                                  *(done if rule != "learned" else ()))  # fmt: skip
     out = tmp_path / "exp"
     out.mkdir()
     (out / "policy.onnx").write_text("an earlier export")
@@ -591,6 +596,9 @@ def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, ca
             ref = model(obs)
             got = jit(torch.cat([obs[g] for g in model.obs_groups], -1))
         torch.testing.assert_close(got, ref)
+        if rule == "estimate":
+            close = rotation_angle(model.encoder.last_goal_rotation) < 1.5
+            torch.testing.assert_close(ref[:, -1], torch.where(close, 1.0, -1.0))
         obs, *_ = env.step(ref)
     # the same input twice: the kept state changes the second action; reset() clears it
     x = torch.cat([obs[g] for g in model.obs_groups], -1)

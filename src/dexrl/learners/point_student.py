@@ -145,6 +145,7 @@ class PointEncoder(nn.Module):
                     rel = refine_goal_rotation(xyz_raw[..., s1 : s1 + n1, :],
                                                xyz_raw[..., s2 : s2 + n2, :], frames,
                                                self.goal_icp)  # fmt: skip
+            self.last_goal_rotation = rel  # the estimate of this pass (a done rule reads it)
             pooled = torch.cat((pooled, rel.flatten(-2)), -1)
         return pooled
 
@@ -277,6 +278,33 @@ def _frames(onehot, n, centred, cov) -> torch.Tensor:
     return torch.where((n == 0)[..., None, None], eye, frames)
 
 
+DONE_RULES = ("learned", "estimate", "both")
+"""How a point student with a done output decides "done" when it acts: "learned" (the paper:
+its done head's sign), "estimate" (its point network's estimate of the rotation against the
+goal is below ``done_angle``), "both" (the two agree)."""
+
+
+def rotation_angle(r: torch.Tensor) -> torch.Tensor:
+    """[..]: the angle (rad) of rotation matrices ``r`` [.., 3, 3]."""
+    tr = r.diagonal(dim1=-2, dim2=-1).sum(-1)
+    return torch.acos(((tr - 1.0) / 2.0).clamp(-1.0, 1.0))
+
+
+def apply_done_rule(out: torch.Tensor, rel: torch.Tensor, rule: str, angle: float):
+    """``out`` [N, A] with its last entry (the done action) replaced by ±1 under ``rule``
+    (:data:`DONE_RULES`), from the point network's rotation estimate ``rel`` [N, 3, 3].
+
+    A labelled departure from the paper, whose student says done by its learned head alone:
+    the students here reach their target at some moment about twice as often as they say done
+    there (trial S14), and the classical estimate they already compute is within 0.2 rad of
+    the true rotation in 96 % of held-out frames (the probe, docs/tasks/visual-dexterity.md)."""
+    close = rotation_angle(rel) < angle
+    if rule == "both":
+        close = close & (out[..., -1] > 0)
+    done = torch.where(close, 1.0, -1.0).to(out.dtype)
+    return torch.cat((out[..., :-1], done[..., None]), -1)
+
+
 class PointRNNModel(RNNModel):
     """rsl_rl's RNNModel whose input is [PointEncoder(points), normalised other groups]."""
 
@@ -286,12 +314,18 @@ class PointRNNModel(RNNModel):
                  num_sources=3, point_features=(64, 128, 256),
                  point_normalization=True, point_pooling="max", point_centre_sources=False,
                  point_goal_rotation=False, point_goal_icp=0,
-                 pose_label_group="") -> None:  # fmt: skip
+                 pose_label_group="", done_rule="learned", done_angle=0.3) -> None:  # fmt: skip
         self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
                            bool(point_normalization), str(point_pooling),
                            bool(point_centre_sources), bool(point_goal_rotation),
                            int(point_goal_icp))  # fmt: skip
         self.pose_label_group = str(pose_label_group)
+        if done_rule not in DONE_RULES:
+            raise ValueError(f"done_rule must be one of {DONE_RULES}, got {done_rule!r}")
+        if done_rule != "learned" and not point_goal_rotation:
+            raise ValueError(f"done_rule={done_rule!r} reads the point network's estimate of "
+                             f"the rotation against the goal: it needs point_goal_rotation")  # fmt: skip
+        self.done_rule, self.done_angle = str(done_rule), float(done_angle)
         self._pose_io: tuple[torch.Tensor, torch.Tensor] | None = None
         self._proprio_normalization = obs_normalization
         # the parent normalises the whole latent: here only the proprioception is normalised
@@ -358,6 +392,15 @@ class PointRNNModel(RNNModel):
     def get_latent(self, obs, masks=None, hidden_state=None) -> torch.Tensor:
         return self.rnn(self._features(obs), masks, hidden_state).squeeze(0)
 
+    def forward(self, obs, masks=None, hidden_state=None, stochastic_output=False):
+        out = super().forward(obs, masks, hidden_state, stochastic_output)
+        if self.done_rule != "learned" and not torch.is_grad_enabled():
+            # acting (rollouts, evaluation): the rule decides the done action; the training
+            # pass keeps the learned output, so that the done head still learns its label
+            out = apply_done_rule(out, self.encoder.last_goal_rotation, self.done_rule,
+                                  self.done_angle)  # fmt: skip
+        return out
+
     def update_normalization(self, obs) -> None:
         self.encoder.update_normalization(obs[self.obs_groups[0]])
         if self._proprio_normalization and len(self.obs_groups) > 1:
@@ -420,9 +463,16 @@ class _PointStep(nn.Module):
             feat = self.model.join_proprio(feat, obs[:, self.point_width :])
         if self.rnn_type == "lstm":
             y, (h, c) = self.rnn(feat.unsqueeze(0), (h_in, c_in))
-            return self.deterministic_output(self.model.mlp(y.squeeze(0))), h, c
+            return self._act(y), h, c
         y, h = self.rnn(feat.unsqueeze(0), h_in)
-        return self.deterministic_output(self.model.mlp(y.squeeze(0))), h
+        return self._act(y), h
+
+    def _act(self, y: torch.Tensor) -> torch.Tensor:
+        out = self.deterministic_output(self.model.mlp(y.squeeze(0)))
+        m = self.model
+        if m.done_rule != "learned":
+            out = apply_done_rule(out, m.encoder.last_goal_rotation, m.done_rule, m.done_angle)
+        return out
 
     def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:
         """One world's inputs, zero observations and state (also rsl_rl's ONNX interface)."""

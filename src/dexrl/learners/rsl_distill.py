@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,6 +83,15 @@ class Config:
     """The student's last action is an auxiliary head labelled with the env's ``aux`` group
     (tol − orientation error), which the env reads as its done action (visual-reorient with
     ``done_action=true``); the teacher acts on the other actions."""
+    done_rule: str = "learned"
+    """How the student decides its done action when it acts (``done_label`` point students):
+    "learned" (the paper: the done head's sign), "estimate" (its point network's rotation
+    estimate against the goal is below ``done_angle``; needs ``point_goal_rotation``),
+    "both" (the two agree). Training keeps labelling the done head either way
+    (:func:`~dexrl.learners.point_student.apply_done_rule`). A labelled departure."""
+    done_angle: float = 0.3
+    """rad: the estimate's angle below which "estimate" and "both" say done (below the
+    success tolerance, 0.4, by the estimate's typical error)."""
     rnn_type: str = "lstm"
     """Recurrent layer of the student: "lstm" or "gru" ("none": a plain MLP student)."""
     rnn_hidden_dim: int = 1024
@@ -147,6 +157,16 @@ class Config:
             raise ValueError(f"point_goal_icp must be 0, or >= 1 with point_goal_rotation=true "
                              f"(got {self.point_goal_icp}, point_goal_rotation="
                              f"{self.point_goal_rotation})")  # fmt: skip
+        from dexrl.learners.point_student import DONE_RULES
+
+        if self.done_rule not in DONE_RULES:
+            raise ValueError(f"done_rule must be one of {DONE_RULES}, got {self.done_rule!r}")
+        if self.done_rule != "learned" and not (self.point_group and self.point_goal_rotation
+                                                and self.done_label):  # fmt: skip
+            raise ValueError(f"done_rule={self.done_rule!r} needs a point student with "
+                             f"point_goal_rotation=true and done_label=true")  # fmt: skip
+        if not 0 < self.done_angle < math.pi:
+            raise ValueError(f"done_angle must be in (0, π) rad, got {self.done_angle}")
         if self.teacher_action_clip < 0:
             raise ValueError(f"teacher_action_clip must be >= 0 (0: unclipped), got "
                              f"{self.teacher_action_clip}")  # fmt: skip
@@ -181,6 +201,8 @@ def student_cfg(cfg: Config) -> dict:
                      point_centre_sources=cfg.point_centre_sources,
                      point_goal_rotation=cfg.point_goal_rotation,
                      point_goal_icp=cfg.point_goal_icp)  # fmt: skip
+        if cfg.done_rule != "learned":
+            model.update(done_rule=cfg.done_rule, done_angle=cfg.done_angle)
         if cfg.pose_weight > 0:
             model["pose_label_group"] = cfg.pose_label_group
     if cfg.action_noise_std > 0:
