@@ -345,13 +345,19 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     torch.testing.assert_close(sp[:, :27], obs["student"])
     torch.testing.assert_close(sp[:, 27:30], st.obj_pos)
     torch.testing.assert_close(sp[:, 30:34], st.obj_quat)
-    # the student's senses with the joint velocities and the target's clock
+    # the student's senses with the joint velocities and the target's clock, after a few
+    # steps (the fingers move, the clock runs)
+    for _ in range(3):
+        obs, *_ = e.step(torch.rand(3, e.num_actions) * 2 - 1)
+    st = e.state()
     sv, j = obs["student_vel"], st.joint_pos.shape[1]
+    assert sv.shape == (3, 27 + j + 1)
     torch.testing.assert_close(sv[:, :27], obs["student"])
+    assert st.joint_vel.abs().sum() > 0
     torch.testing.assert_close(sv[:, 27 : 27 + j], 0.1 * st.joint_vel)
     left = 1.0 - task.steps_on_target.float() / task.cfg.steps_per_target
+    assert (left < 1).any()
     torch.testing.assert_close(sv[:, -1], left)
-    assert sv.shape == (3, 27 + j + 1)
     e.close()
 
 

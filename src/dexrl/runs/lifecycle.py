@@ -126,12 +126,14 @@ class Run:
     @classmethod
     def create(cls, root, task: str, name: str | None, cfg: RunConfig, *, hand: str, seed: int,
                preset: str, backend: str = "cpu", device: str = "cpu", world_size: int = 1,
-               write: bool = True, learner: str | None = None) -> Run:  # fmt: skip
-        """A new run folder with its ``run.json`` (``write=False``: another rank writes it)."""
+               write: bool = True, learner: str | None = None,
+               meta_extra: dict[str, Any] | None = None) -> Run:  # fmt: skip
+        """A new run folder with its ``run.json`` (``write=False``: another rank writes it);
+        ``meta_extra``: more run.json entries (a fork's ``forked_from``)."""
         entry = registry.get(task)
         extra = dict(
             hand=hand, preset=preset, learner=learner or entry.learner, backend=backend, device=device,
-            world_size=int(world_size),
+            world_size=int(world_size), **(meta_extra or {}),
         )  # fmt: skip
         config = {"task": config_mod.to_dict(cfg.task), "learner": config_mod.to_dict(cfg.learner)}
         if write:
@@ -263,7 +265,7 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
     if getattr(args, "fork", None):
         if args.resume:
             raise ValueError("--fork and --resume exclude each other")
-        run = fork(args.fork, task, args.run_dir, args.name, args.sets,
+        run = fork(args.fork, task, args.run_dir, args.name, args.sets, world_size=world,
                    learner=getattr(args, "learner", None), write=rank == 0)  # fmt: skip
         if rank == 0:
             run.lock()
@@ -271,13 +273,7 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
     if args.resume:
         if args.sets:
             raise ValueError("--set cannot change a resumed run; start a new run instead")
-        run = Run.open(args.resume)
-        if run.task != task:
-            raise CheckpointError(f"'{args.resume}' is a run of task '{run.task}', not '{task}'")
-        if getattr(args, "learner", None) not in (None, run.learner):
-            raise ValueError(
-                f"'{args.resume}' was trained by '{run.learner}', not '{args.learner}'"
-            )
+        run = _open_source(args.resume, task, getattr(args, "learner", None))
         if rank == 0:
             run.lock()  # another process training this folder is refused here
         return run
@@ -317,25 +313,34 @@ def _shapes(task: str, hand: str, cfg) -> dict[str, tuple]:
         env.close()
 
 
+def _open_source(path: str | os.PathLike, task: str, learner: str | None) -> Run:
+    """The run folder a resume or a fork continues, refused if it is another task's or was
+    trained by another learner than ``learner`` (None: any)."""
+    run = Run.open(path)
+    if run.task != task:
+        raise CheckpointError(f"'{path}' is a run of task '{run.task}', not '{task}'")
+    if learner not in (None, run.learner):
+        raise ValueError(f"'{path}' was trained by '{run.learner}', not '{learner}'")
+    return run
+
+
 def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: str | None,
-         sets: list[str], *, learner: str | None = None, write: bool = True) -> Run:  # fmt: skip
+         sets: list[str], *, learner: str | None = None, world_size: int = 1,
+         write: bool = True) -> Run:  # fmt: skip
     """A new run ``ROOT/TASK/NAME`` that continues ``source``'s latest checkpoint under its
     settings changed by ``sets`` (``dexrl train TASK --fork SOURCE --name NAME --set …``).
 
     The new folder gets the source's checkpoint and metrics.csv (so that its curve starts
     where the source's stood) and a run.json with the changed config, the source's hand,
-    learner, preset and seed, and ``forked_from`` (the source, its iteration and env steps, the
-    changes). Training then resumes it as any run. Only ``checkpoints/latest.pt`` and
-    ``metrics.csv`` are copied: a learner's side files (RLPD's replay buffers) start empty,
-    as they do when a run is resumed from a copy without them. A change that alters the observation or
-    action shapes, an unknown key, a source of another task or learner, or a source without a
-    checkpoint is refused before the folder exists. Written here because rsl_rl and SB3 load
-    weights into a runner, not into a new run folder with its own config and curve."""
-    src = Run.open(source)
-    if src.task != task:
-        raise CheckpointError(f"'{source}' is a run of task '{src.task}', not '{task}'")
-    if learner not in (None, src.learner):
-        raise ValueError(f"'{source}' was trained by '{src.learner}', not '{learner}'")
+    learner, preset, backend, device and seed, and ``forked_from`` (the source, its iteration
+    and env steps, the changes). Training then resumes it as any run. Only
+    ``checkpoints/latest.pt`` and ``metrics.csv`` are copied: a learner's side files (RLPD's
+    replay buffers) start empty, as they do when a run is resumed from a copy without them. A
+    change that alters the observation or action shapes, an unknown key, a source of another
+    task or learner, or a source without a checkpoint is refused before the folder exists.
+    Written here because rsl_rl and SB3 load weights into a runner, not into a new run folder
+    with its own config and curve."""
+    src = _open_source(source, task, learner)
     if not sets:
         raise ValueError("--fork needs at least one --set (else resume the run itself)")
     if name is None:
@@ -344,30 +349,24 @@ def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: st
     if not ck_path.is_file():
         raise CheckpointError(f"'{source}' has no checkpoint to fork ({ck_path})")
     cfg = config_mod.apply_sets(src.cfg, sets)
-    ck = src.load_checkpoint()
     if registry.get(task).batch:
         before, after = _shapes(task, src.hand, src.cfg.task), _shapes(task, src.hand, cfg.task)
-        changed = {k for k in before.keys() | after.keys() if before.get(k) != after.get(k)}
-        if changed:
-            raise ValueError(
-                f"--set {' '.join(sets)} changes the shape of {sorted(changed)} "
-                f"({ {k: before.get(k) for k in changed} } → { {k: after.get(k) for k in changed} }): "
-                f"the checkpoint's networks would not fit; start a new run instead"
-            )
+        diff = {k: (before.get(k), after.get(k)) for k in before.keys() | after.keys()
+                if before.get(k) != after.get(k)}  # fmt: skip
+        if diff:
+            raise ValueError(f"--set {' '.join(sets)} changes the shape of {diff} (before, after): "
+                             f"the checkpoint's networks would not fit; start a new run instead")  # fmt: skip
+    ck = src.load_checkpoint()
+    origin = {"run": str(source), "iteration": int(ck.get("iteration", 0)),
+              "env_steps": int(ck.get("env_steps", 0)), "sets": list(sets)}  # fmt: skip
     meta = src.meta
-    extra = {k: meta[k] for k in ("hand", "preset", "learner", "backend", "device",
-                                  "world_size") if k in meta}  # fmt: skip
-    extra["forked_from"] = {"run": str(source), "iteration": int(ck.get("iteration", 0)),
-                            "env_steps": int(ck.get("env_steps", 0)), "sets": list(sets)}  # fmt: skip
-    config = {"task": config_mod.to_dict(cfg.task), "learner": config_mod.to_dict(cfg.learner)}
-    if not write:
-        return Run(Path(root) / task / name, {"task": task, "seed": src.seed, "config": config,
-                                              **extra}, cfg)  # fmt: skip
-    path = common.new_run_dir(root, task, name)
-    new_meta = common.write_run_meta(path, task, config, src.seed, **extra)
-    run = Run(path, new_meta, cfg)
-    run.checkpoint_path().parent.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(ck_path, run.checkpoint_path())
-    if (src.dir / common.METRICS).is_file():
-        shutil.copy2(src.dir / common.METRICS, path / common.METRICS)
+    run = Run.create(root, task, name, cfg, hand=src.hand, seed=src.seed,
+                     preset=meta.get("preset", "cpu"), backend=meta.get("backend", "cpu"),
+                     device=meta.get("device", "cpu"), world_size=world_size, write=write,
+                     learner=src.learner, meta_extra={"forked_from": origin})  # fmt: skip
+    if write:
+        run.checkpoint_path().parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ck_path, run.checkpoint_path())
+        if (src.dir / common.METRICS).is_file():
+            shutil.copy2(src.dir / common.METRICS, run.dir / common.METRICS)
     return run

@@ -222,38 +222,35 @@ class ReorientTask(TargetCurriculum):
         self.consecutive_successes[ids] = 0
         self.episode_steps[ids] = 0
         self.last_action[ids] = 0
-        start_z, qvel = pos[:, 2], None
-        self.cached_start[ids] = False
+        qvel, cached = None, torch.zeros(n, dtype=torch.bool, device=dev)
         cache = self.reset_cache
         if cache is not None and cache.count >= max(1, cache.size // 4):
-            take = (rand(n) < cfg.reset_cache_prob).nonzero().flatten()
-            if take.numel():
-                q, pos, quat, ctrl, qvel = self._from_cache(cache.draw(take.numel(), generator),
-                                                            take, q, pos, quat, ctrl)  # fmt: skip
-                # a drop is judged from the nominal start height, not the cached cube's
-                start_z = start_z.clone()
-                start_z[take] = self.start_pos[2]
-                self.cached_start[ids[take]] = True
+            cached = rand(n) < cfg.reset_cache_prob
+            if cached.any():
+                qvel = self._from_cache(cache.draw(int(cached.sum()), generator), cached, q, pos,
+                                        quat, ctrl)  # fmt: skip
+        self.cached_start[ids] = cached
         self.target_quat[ids] = self.sample_targets(quat, generator)
         self.remember_angle(quat, ids)
-        self.start_z[ids] = start_z
+        # a drop is judged from the nominal start height, not from a cached cube's
+        self.start_z[ids] = torch.where(cached, self.start_pos[2], pos[:, 2])
         self.ctrl[ids] = ctrl
         o = self.obj_qadr
         cols = torch.cat((self.joint_qadr, torch.arange(o, o + 7, device=dev)))
         return Reset(qpos_cols=cols, qpos=torch.cat((q, pos, quat), -1), ctrl=ctrl, qvel=qvel)
 
-    def _from_cache(self, rows, take, q, pos, quat, ctrl):
-        """Rows ``take`` of a reset replaced by cached states; the full qvel [n, nv]."""
-        j, dev = self.joint_lo.numel(), self.device
-        q, pos, quat, ctrl = q.clone(), pos.clone(), quat.clone(), ctrl.clone()
-        q[take], qd = rows[:, :j], rows[:, j : 2 * j]
-        pos[take], quat[take] = rows[:, 2 * j : 2 * j + 3], rows[:, 2 * j + 3 : 2 * j + 7]
-        ctrl[take] = rows[:, 2 * j + 13 :]
-        qvel = torch.zeros((q.shape[0], self.nv), device=dev)
-        qvel[take[:, None], self.joint_dadr[None, :]] = qd
-        d = self.obj_dadr
-        qvel[take, d : d + 6] = rows[:, 2 * j + 7 : 2 * j + 13]
-        return q, pos, quat, ctrl, qvel
+    def _from_cache(self, rows, cached, q, pos, quat, ctrl) -> torch.Tensor:
+        """The reset's rows ``cached`` [n] (bool) of ``q``, ``pos``, ``quat`` and ``ctrl``
+        (this reset's own tensors) overwritten in place by cached states ``rows``; returns the
+        full qvel [n, nv] (0 for the other rows)."""
+        j, d = self.joint_lo.numel(), self.obj_dadr
+        q[cached], pos[cached] = rows[:, :j], rows[:, 2 * j : 2 * j + 3]
+        quat[cached], ctrl[cached] = rows[:, 2 * j + 3 : 2 * j + 7], rows[:, 2 * j + 13 :]
+        vel = torch.zeros((q.shape[0], self.nv), device=self.device)
+        take = cached.nonzero().flatten()
+        vel[take[:, None], self.joint_dadr[None, :]] = rows[:, j : 2 * j]
+        vel[take, d : d + 6] = rows[:, 2 * j + 7 : 2 * j + 13]
+        return vel
 
     def record(self, st: ReorientState, keep: torch.Tensor, generator: torch.Generator) -> None:
         """Record up to :attr:`cache_per_step` of the worlds ``keep`` [N] (bool) into the
@@ -346,8 +343,9 @@ class ReorientTask(TargetCurriculum):
             # joint targets within 2.5 % of the range from a limit (a policy that stalls
             # parks its fingers there: bench/reorient_stall.py)
             "ctrl_at_limit": self.ctrl_at_limit().float().mean(-1),
-            "cached_start": self.cached_start.float(),
         }
+        if self.reset_cache is not None:
+            metrics["cached_start"] = self.cached_start.float()
         return StepResult(terms, terminated, truncated, reason, metrics)
 
     def ctrl_at_limit(self, margin: float = 0.025) -> torch.Tensor:
