@@ -381,6 +381,33 @@ def test_relative_leak_pulls_the_joint_targets_back_to_the_grasp():
             ReorientConfig(relative_leak=bad)
 
 
+def test_relative_margin_keeps_the_joint_targets_near_the_joints():
+    """relative_margin: every joint target stays within the margin of its joint's position as
+    last read, also while the policy pushes every finger into the cube for many steps; without
+    it the targets of blocked joints run far past their joints (the squeeze)."""
+    m = 0.2
+    cfg = ReorientConfig(reset_posture="grasp", grasp_noise=0.0, action_mode="relative",
+                         relative_margin=m)  # fmt: skip
+    env = ReorientVecEnv(4, "shadow-like", cfg, seed=0, nthread=1)
+    plain = ReorientVecEnv(4, "shadow-like", replace(cfg, relative_margin=0.0), seed=0, nthread=1)
+    env.reset()
+    plain.reset()
+    for _ in range(40):
+        q_before = env.task.act_pos.clone()
+        env.step(torch.ones(4, env.num_actions))
+        assert (env.task.ctrl - q_before <= m + 1e-5).all()
+        plain.step(torch.ones(4, plain.num_actions))
+    t, p = env.task, plain.task
+    q = t.read(env.sim).joint_pos[:, t.act_joint]
+    qp = p.read(plain.sim).joint_pos[:, p.act_joint]
+    assert ((t.ctrl - q).abs() <= m + 0.05).all()  # the joints moved a little since
+    assert (p.ctrl - qp).abs().max() > 2 * m  # blocked joints, targets at the limit
+    assert not p.cfg.relative_margin and p.act_pos is None  # off: nothing cached
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="relative_margin"):
+            ReorientConfig(relative_margin=bad)
+
+
 def test_reset_cache_records_held_states_and_resets_worlds_from_them():
     """reset_cache_size: worlds that have held the cube for reset_cache_min_steps are recorded
     (one world in 64 per step); once a quarter full, resets start from recorded states (joint

@@ -116,6 +116,10 @@ class ReorientTask(TargetCurriculum):
             for a in range(model.nu)
         ]
         self.act_joint = tensor(act_joint, torch.long)
+        self.act_measured = self.act_joint >= 0
+        """Actuators whose joint position is measured (joint transmissions)."""
+        self.act_pos: torch.Tensor | None = None
+        """[N, A] the actuators' joint positions as last read (``relative_margin``)."""
         self.couplings = [
             (hand.joints.index(f), hand.joints.index(d), c)
             for f, d, c in hand.couplings
@@ -159,8 +163,11 @@ class ReorientTask(TargetCurriculum):
         q = sim.qpos.to(torch.float32, copy=True)
         v = sim.qvel.to(torch.float32, copy=True)
         o, d = self.obj_qadr, self.obj_dadr
+        joint_pos = q[:, self.joint_qadr]
+        if self.cfg.relative_margin:  # the next action is bounded by it
+            self.act_pos = joint_pos[:, self.act_joint.clamp(min=0)]
         return ReorientState(
-            joint_pos=q[:, self.joint_qadr],
+            joint_pos=joint_pos,
             joint_vel=v[:, self.joint_dadr],
             obj_pos=q[:, o : o + 3],
             obj_quat=q[:, o + 3 : o + 7],
@@ -268,12 +275,17 @@ class ReorientTask(TargetCurriculum):
     def action_to_ctrl(self, action: torch.Tensor) -> torch.Tensor:
         """action [N, A] in [−1, 1] → ctrl [N, A]: absolute joint targets, EMA-smoothed, or
         relative steps from the current targets, optionally leaking toward the grasp posture
-        (``ReorientConfig.action_mode``, ``relative_leak``)."""
+        and kept within a margin of the joints' positions as last read
+        (``ReorientConfig.action_mode``, ``relative_leak``, ``relative_margin``)."""
         a = torch.clamp(action, -1.0, 1.0)
         if self.cfg.action_mode == "relative":
             step = self.ctrl + self.cfg.relative_step * a
             if self.cfg.relative_leak:
                 step = step - self.cfg.relative_leak * (self.ctrl - self.grasp_ctrl)
+            m = self.cfg.relative_margin
+            if m and self.act_pos is not None:
+                bounded = torch.minimum(torch.maximum(step, self.act_pos - m), self.act_pos + m)
+                step = torch.where(self.act_measured, bounded, step)
             self.ctrl = torch.maximum(torch.minimum(step, self.ctrl_hi), self.ctrl_lo)
         else:
             target = self.ctrl_lo + 0.5 * (a + 1.0) * (self.ctrl_hi - self.ctrl_lo)

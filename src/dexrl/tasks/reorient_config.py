@@ -78,6 +78,15 @@ class ReorientConfig:
     integrator. A departure, labelled: ``bench/reorient_stall.py`` shows trained policies park
     most joint targets at a limit and hold them there; the leak makes letting go the default,
     so that a finger left alone returns toward the grasp (a regrasp)."""
+    relative_margin: float = 0.0
+    """Bound on each joint target's distance from its joint's measured position, rad
+    (``action_mode="relative"``): after the step, ctrl ← clip(ctrl, q − margin, q + margin),
+    then to the control range. It bounds how hard a finger blocked by the cube squeezes
+    (kp·margin) and how many steps releasing it takes (about margin / relative_step). 0 (the
+    default): unbounded, the paper's. A departure, labelled: ``bench/reorient_stall.py`` shows
+    trained policies drive most joint targets to a limit, far past where the cube stops the
+    finger, and hold the cube by that squeeze; from there letting a finger go to regrasp takes
+    as many steps as the target is deep."""
     action_ema: float = 0.3
     """ctrl ← α·target + (1 − α)·ctrl (α = 1: no smoothing); absolute actions only."""
     reset_cache_size: int = 0
@@ -165,6 +174,8 @@ class ReorientConfig:
             raise ValueError(f"reset_cache_prob must be in [0, 1], got {self.reset_cache_prob}")
         if not 0 <= self.relative_leak < 1:
             raise ValueError(f"relative_leak must be in [0, 1), got {self.relative_leak}")
+        if not self.relative_margin >= 0:
+            raise ValueError(f"relative_margin must be >= 0 (0: off), got {self.relative_margin}")
         # frozen: the checked weights, with a term left out by an older config at 0
         object.__setattr__(
             self,

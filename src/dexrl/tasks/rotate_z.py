@@ -85,6 +85,9 @@ class RotateZConfig:
     """rad per control step at |a| = 1 (``action_mode="relative"``)."""
     relative_leak: float = 0.0
     """Leak toward the grasp posture per control step, as ``ReorientConfig.relative_leak``."""
+    relative_margin: float = 0.0
+    """Bound on a joint target's distance from its joint's position, as
+    ``ReorientConfig.relative_margin``."""
     action_ema: float = 0.3
     """ctrl ← α·target + (1 − α)·ctrl (absolute actions only)."""
     scene: ReorientSceneConfig = field(default_factory=ReorientSceneConfig)
@@ -115,6 +118,8 @@ class RotateZConfig:
             raise ValueError("action_ema must be in (0, 1] and relative_step > 0")
         if not 0 <= self.relative_leak < 1:
             raise ValueError(f"relative_leak must be in [0, 1), got {self.relative_leak}")
+        if not self.relative_margin >= 0:
+            raise ValueError(f"relative_margin must be >= 0 (0: off), got {self.relative_margin}")
         if not 0 <= self.grasp_flex <= 1 or not 0 <= self.grasp_noise <= 1:
             raise ValueError("grasp_flex and grasp_noise must be in [0, 1]")
         check_weights(self.weights, REWARD_TERMS)
