@@ -212,6 +212,30 @@ def test_policy_velocities_give_the_actor_the_critics_velocities():
     assert c.shape[1] - vp.shape[1] == plain.observe()["critic"].shape[1] - p.shape[1]
 
 
+def test_the_target_is_shown_in_the_cubes_hemisphere():
+    """q and −q are one orientation: the observation is the same for either sign of the target
+    or of the cube, and the relative quaternion's w is ≥ 0 (what training's turned targets
+    show the actor), also for the protocol's uniform targets."""
+    env = _env()
+    env.reset()
+    for _ in range(3):
+        env.step(torch.rand(4, env.num_actions) * 2 - 1)
+    t = env.task
+    obs = env.observe()
+    t.target_quat = -t.target_quat
+    flipped = env.observe()
+    for g in ("policy", "critic"):
+        torch.testing.assert_close(flipped[g], obs[g])
+    st = env.state()
+    st.obj_quat = -st.obj_quat
+    j, f = t.joint_lo.numel(), t.num_fingers
+    rel = slice(j + 3 * f + 3, j + 3 * f + 7)  # after joints, fingertips and the offset
+    torch.testing.assert_close(t.observe(st)["policy"][:, rel], obs["policy"][:, rel])
+    assert (obs["policy"][:, rel][:, 0] >= 0).all()
+    # the task's own target (rewards, success, info) keeps its sign
+    torch.testing.assert_close(t.info(env.state())["target_quat"], t.target_quat)
+
+
 def test_bad_config_is_refused():
     with pytest.raises(ValueError, match="weights"):
         ReorientConfig(weights=dict(ReorientConfig().weights, dist=-10))

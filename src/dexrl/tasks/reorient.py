@@ -374,6 +374,13 @@ class ReorientTask(TargetCurriculum):
         ctrl = 2.0 * (self.ctrl - self.ctrl_lo) / (self.ctrl_hi - self.ctrl_lo) - 1.0
 
         def group(target_quat):
+            # q and −q are one orientation; the target is shown in the cube's hemisphere
+            # (q_obj · q_target ≥ 0), so that the relative quaternion's w = cos(Δθ/2) ≥ 0. A
+            # target turned from the cube (the curriculum's) is there already; a uniform one
+            # (w ≥ 0, the protocol's) is not whenever the cube's quaternion has wandered to
+            # the other sign, which training at θ_max < π never shows the actor.
+            dot = (st.obj_quat * target_quat).sum(-1, keepdim=True)
+            target_quat = torch.where(dot < 0, -target_quat, target_quat)
             rel_quat = quat_mul(st.obj_quat, quat_conj(target_quat))
             parts = (jp, tips, rel_pos, rel_quat, st.obj_quat, target_quat, self.last_action, ctrl)
             out = torch.cat(parts, -1)
