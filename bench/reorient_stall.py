@@ -19,7 +19,9 @@ protocol's uniform SO(3) targets, mean actions, for each run it prints:
   angle to target at steps 0, 20, 40, 80, 160, 320 of worlds still in their first target and
   episode, and the median over worlds of the smallest angle each reached, per band; then the
   share of their joint targets parked within 2.5 % of the range from a limit
-  (``ReorientTask.ctrl_at_limit``), at the same steps.
+  (``ReorientTask.ctrl_at_limit``), at the same steps, and the share of their first targets
+  drawn on the other sign of the cube's quaternion (shown to the actor as −q_target, the
+  sign training's turned targets have).
 
 It trains nothing; its figures are the trials table's "stall" diagnostic
 (docs/tasks/reorient-trials.md).
@@ -69,7 +71,9 @@ def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
     first target or episode is over) and each world's start angle."""
     env, actor = _env(run, worlds, seed, steps_per_target)
     o = env.task.obj_qadr
-    a0 = quat_angle(env.sim.qpos[:, o + 3 : o + 7].float(), env.task.target_quat)
+    q0 = env.sim.qpos[:, o + 3 : o + 7].float()
+    a0 = quat_angle(q0, env.task.target_quat)
+    other_sign = (q0 * env.task.target_quat).sum(-1) < 0  # the actor is shown −q_target
     alive = torch.ones(worlds, dtype=torch.bool)
     first = env.task.target_quat.clone()
     hist, parked = [], []
@@ -85,7 +89,7 @@ def follow(run, worlds: int, seed: int, steps_per_target: int) -> dict:
         parked.append(torch.where(alive, share, torch.nan))
     env.close()
     return {"start": a0.numpy(), "angle": torch.stack(hist).numpy(),
-            "at_limit": torch.stack(parked).numpy()}  # fmt: skip
+            "at_limit": torch.stack(parked).numpy(), "other_sign": other_sign.numpy()}  # fmt: skip
 
 
 def _over_time(tr: dict, key: str, marks: list[int]):
@@ -169,6 +173,13 @@ def main(argv=None) -> int:
             smallest = np.nanmin(np.where(np.isfinite(h), h, np.inf), 0)
             print(f"| {n} | {k} | " + " | ".join(f"{m:.2f}" for m in means)
                   + f" | {np.median(smallest):.2f} |")  # fmt: skip
+        sign = [f"{n}: {tr['other_sign'][ev.in_band(tr['start'], lo, hi)].mean():.2f}"
+                for (lo, hi), n in zip(BANDS, NAMES, strict=True)
+                if ev.in_band(tr["start"], lo, hi).any()]  # fmt: skip
+        sign.append(f"all {a.worlds}: {tr['other_sign'].mean():.2f}")
+        print("\nShare of these first targets drawn on the other sign of the cube's quaternion "
+              "(q_obj · q_target < 0; the observation shows them as −q_target): "
+              + "; ".join(sign) + ".")  # fmt: skip
         print("\nShare of joint targets parked at a limit, same worlds and steps:\n")
         print("| start band (rad) | worlds | " + " | ".join(f"step {t}" for t in marks) + " |")
         print("|---|---|" + "---|" * len(marks))

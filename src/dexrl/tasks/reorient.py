@@ -118,6 +118,7 @@ class ReorientTask(TargetCurriculum):
         self.act_joint = tensor(act_joint, torch.long)
         self.act_measured = self.act_joint >= 0
         """Actuators whose joint position is measured (joint transmissions)."""
+        self._act_cols = self.act_joint.clamp(min=0)  # columns of joint_pos, per actuator
         self.act_pos: torch.Tensor | None = None
         """[N, A] the actuators' joint positions as last read (``relative_margin``)."""
         self.couplings = [
@@ -158,14 +159,17 @@ class ReorientTask(TargetCurriculum):
 
     # ---------------------------------------------------------------------------- reading
     def read(self, sim) -> ReorientState:
-        """Simulator views (float64 on cpu, float32 on warp) → ReorientState (float32)."""
+        """Simulator views (float64 on cpu, float32 on warp) → ReorientState (float32). With
+        ``relative_margin`` it also keeps the actuators' joint positions (:attr:`act_pos`): the
+        env reads the state after every step and reset, so the next action is bounded by the
+        joints as they are now."""
         # a copy, also when the sim is already float32 (slices below must not alias it)
         q = sim.qpos.to(torch.float32, copy=True)
         v = sim.qvel.to(torch.float32, copy=True)
         o, d = self.obj_qadr, self.obj_dadr
         joint_pos = q[:, self.joint_qadr]
         if self.cfg.relative_margin:  # the next action is bounded by it
-            self.act_pos = joint_pos[:, self.act_joint.clamp(min=0)]
+            self.act_pos = joint_pos[:, self._act_cols]
         return ReorientState(
             joint_pos=joint_pos,
             joint_vel=v[:, self.joint_dadr],
