@@ -85,6 +85,7 @@ def test_resume_eval_plot_export(run, capsys):
     assert (run / "eval" / "zero.csv").is_file()
     assert main(["eval", str(run), *args, "--compare", str(run)]) == 0
     assert "with target position" in capsys.readouterr().out
+    assert (run / "plots" / f"kde_compare_{run.name}.png").stat().st_size > 1000
     # plot
     assert main(["plot", str(run), str(run)]) == 0
     for f in ("curve_reward.png", "curve_targets_reached.png", "kde_trained.png"):

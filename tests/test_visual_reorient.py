@@ -258,6 +258,22 @@ def test_air_setting_withdraws_the_support():
     e.close()
 
 
+def test_air_success_needs_the_hand_to_hold_the_object():
+    # a target at the object's own orientation: reached at once on the support only where the
+    # hold rule is off; with it, not while the support holds the object or no tips touch it
+    reached = {}
+    for tips in (0, 2):
+        e = registry.make_env("visual-reorient", 4, "four-finger", seed=0, nthread=1,
+                              setting="air", preset_name="cpu", air_hold_tips=tips)  # fmt: skip
+        e.task.target_quat[:] = e.state().obj_quat
+        _, _, _, _, ex = e.step(torch.zeros((4, e.num_actions)))
+        reached[tips] = ex["metrics"]["targets_reached"].sum().item()
+        e.close()
+    assert reached[0] == 4 and reached[2] == 0
+    with pytest.raises(ValueError, match="air_hold_tips"):
+        VisualReorientConfig(air_hold_tips=-1)
+
+
 def test_gym_make_and_info():
     env = gym.make("dexrl/VisualReorient-v0", hand="three-finger", objects="held-out")
     obs, info = env.reset(seed=0)

@@ -100,34 +100,69 @@ def training_curves(
     return written
 
 
-def position_kde(npz: Path, out_dir: Path, title: str = "") -> list[Path]:
-    """Gaussian KDE of positions [P, 3] along X (transverse), Y (longitudinal), Z (height)."""
-    from scipy.stats import gaussian_kde
+_AXES = ("X (transverse)", "Y (longitudinal)", "Z (height)")
 
-    d = np.load(npz)
-    pos, target = d["positions"], d["target_position"]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+
+def _kde_panels(axes, pos: np.ndarray, target: np.ndarray, label: str | None, lim) -> None:
+    """One KDE curve per axis of ``pos`` [P, 3] over the grid limits ``lim`` [(lo, hi)] * 3."""
     rng = np.random.default_rng(0)
     if len(pos) > 20000:  # KDE cost grows with points × grid; a sample is plenty
         pos = pos[rng.choice(len(pos), 20000, replace=False)]
-    for i, (ax, name) in enumerate(zip(axes, ("X (transverse)", "Y (longitudinal)", "Z (height)"))):
+    from scipy.stats import gaussian_kde
+
+    for i, ax in enumerate(axes):
         x = pos[:, i].astype(np.float64)
         if len(x) > 1 and np.std(x) > 0:
+            g = np.linspace(*lim[i], 300)
             kde = gaussian_kde(x)
-            lo, hi = min(x.min(), target[i]) - 0.01, max(x.max(), target[i]) + 0.01
-            g = np.linspace(lo, hi, 300)
-            ax.plot(g, kde(g))
-            ax.fill_between(g, kde(g), alpha=0.2)
+            (line,) = ax.plot(g, kde(g), label=label)
+            ax.fill_between(g, kde(g), alpha=0.2, color=line.get_color())
+
+
+def _limits(sets: list[np.ndarray], target: np.ndarray) -> list[tuple[float, float]]:
+    lim = []
+    for i in range(3):
+        lo = min([float(target[i])] + [float(p[:, i].min()) for p in sets if len(p)])
+        hi = max([float(target[i])] + [float(p[:, i].max()) for p in sets if len(p)])
+        lim.append((lo - 0.01, hi + 0.01))
+    return lim
+
+
+def _finish(fig, axes, target: np.ndarray, title: str, path: Path) -> None:
+    for i, ax in enumerate(axes):
         ax.axvline(target[i], color="r", ls="--", label="target position")
-        ax.set_xlabel(f"{name} [m]")
+        ax.set_xlabel(f"{_AXES[i]} [m]")
         ax.set_ylabel("density")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path = out_dir / f"kde_{npz.stem.removeprefix('positions_')}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def position_kde(npz: Path, out_dir: Path, title: str = "") -> list[Path]:
+    """Gaussian KDE of positions [P, 3] along X (transverse), Y (longitudinal), Z (height)."""
+    d = np.load(npz)
+    pos, target = d["positions"], d["target_position"]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    _kde_panels(axes, pos, target, None, _limits([pos], target))
+    path = out_dir / f"kde_{npz.stem.removeprefix('positions_')}.png"
+    _finish(fig, axes, target, title, path)
     return [path]
+
+
+def position_kde_compare(sets: dict[str, np.ndarray], target: np.ndarray, path: Path,
+                         title: str = "") -> Path:  # fmt: skip
+    """The paper's KDE figure of two or more evaluations on one set of axes: one curve per
+    labelled position set [P, 3] (with and without the target position, say), and the
+    target position they share."""
+    target = np.asarray(target)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    lim = _limits(list(sets.values()), target)
+    for label, pos in sets.items():
+        _kde_panels(axes, np.asarray(pos), target, label, lim)
+    _finish(fig, axes, target, title, path)
+    return path

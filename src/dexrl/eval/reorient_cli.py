@@ -16,6 +16,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from dexrl.pretrained import eval_task_config, open_target
@@ -74,6 +75,20 @@ def eval_main(target: str, argv: list[str]) -> int:
         atomic_write_text(out, table)
         print(table)
         print(f"dexrl: comparison written to {out}")
+        from dexrl.eval import plots
+
+        # the paper's KDE figure: both runs' cube positions on one set of axes
+        targets = {tuple(np.round(np.asarray(r["target_position"]), 6)) for r in res.values()}
+        if len(targets) == 1:
+            kde = plots.position_kde_compare(
+                {lab: r["positions"] for lab, r in labels.items()},
+                next(iter(res.values()))["target_position"],
+                open_target(target)[1] / "plots" / f"kde_compare_{Path(args.compare).name}.png",
+                title="cube position in the palm frame, the protocol's episodes",
+            )
+            print(f"dexrl: KDE of both runs written to {kde}")
+        else:
+            print("dexrl eval: the two runs' target positions differ; no shared KDE figure")
     return 0
 
 

@@ -184,6 +184,11 @@ class VisualReorientConfig:
     """air: the object's start height (m) on the support, between the fingertips."""
     support_steps: int = 12
     """air: control steps after which the support is withdrawn (1 s at 12 Hz)."""
+    air_hold_tips: int = 2
+    """air: a target counts as reached (reward, new target, success) only once the support
+    is withdrawn and at least this many fingertips touch the object, so that an object
+    tumbling through the target as it falls, or turned on the support, is not a success
+    (an untrained teacher's first iteration reached 13 % of its targets so). 0: any time."""
     target_pos: tuple[float, float, float] = (0.16, 0.0, 0.06)
     """Where the target marker is drawn (m, world; visual only)."""
     done_action: bool = False
@@ -207,8 +212,16 @@ class VisualReorientConfig:
         object.__setattr__(
             self, "weights", check_weights(self.weights, REWARD_TERMS, optional=("progress",))
         )
-        if self.steps_per_target < 1 or self.max_episode_steps < 1 or self.support_steps < 0:
-            raise ValueError("steps_per_target and max_episode_steps must be >= 1")
+        if self.steps_per_target < 1 or self.max_episode_steps < 1:
+            raise ValueError(
+                "steps_per_target and max_episode_steps must be >= 1, got "
+                f"{self.steps_per_target} and {self.max_episode_steps}"
+            )
+        if self.support_steps < 0 or self.air_hold_tips < 0:
+            raise ValueError(
+                "support_steps and air_hold_tips must be >= 0, got "
+                f"{self.support_steps} and {self.air_hold_tips}"
+            )
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
         if self.depth_width < 8 or self.depth_points < 1 or not 0 <= self.depth_dropout < 1:
@@ -656,9 +669,16 @@ class VisualReorientTask(TargetCurriculum):
         cfg = self.cfg
         self._gen = generator
         terms, angle = self.reward_terms(st)
-        success = angle < cfg.success_tolerance
         self.steps_on_target += 1
         self.episode_steps += 1
+        success = angle < cfg.success_tolerance
+        if self.air and cfg.air_hold_tips > 0:
+            # held by the hand: the support gone during the step just run, tips on the object
+            held = (self.episode_steps > cfg.support_steps) & (
+                st.tip_touch.sum(-1) >= cfg.air_hold_tips
+            )
+            success = success & held
+            terms["success"] = success.float()
         declared = self.declared.clone()
         hit = success.new_zeros(0, dtype=torch.long)
         if cfg.done_action:
