@@ -259,19 +259,32 @@ def test_air_setting_withdraws_the_support():
 
 
 def test_air_success_needs_the_hand_to_hold_the_object():
-    # a target at the object's own orientation: reached at once on the support only where the
-    # hold rule is off; with it, not while the support holds the object or no tips touch it
+    # a target at the object's own orientation is reached at once where the hold rule is off;
+    # with it, not while the support holds the object, nor while it falls from straight
+    # fingers after the support is withdrawn
+    n = 6
     reached = {}
-    for tips in (0, 2):
-        e = registry.make_env("visual-reorient", 4, "four-finger", seed=0, nthread=1,
-                              setting="air", preset_name="cpu", air_hold_tips=tips)  # fmt: skip
-        e.task.target_quat[:] = e.state().obj_quat
-        _, _, _, _, ex = e.step(torch.zeros((4, e.num_actions)))
-        reached[tips] = ex["metrics"]["targets_reached"].sum().item()
+    for rule in ("off", "speed", "tips"):
+        kw = {"off": dict(air_hold_speed=0.0), "speed": {}, "tips": dict(air_hold_tips=2)}[rule]
+        e = registry.make_env("visual-reorient", n, "four-finger", seed=0, nthread=1,
+                              setting="air", preset_name="cpu", **kw)  # fmt: skip
+        zero = torch.zeros((n, e.num_actions))
+        counts = []
+        for k in (0, e.task.cfg.support_steps + 1):
+            e.reset()
+            for _ in range(k):
+                e.step(zero)
+            e.task.target_quat[:] = e.state().obj_quat
+            _, _, _, _, ex = e.step(zero)
+            counts.append(int(ex["metrics"]["targets_reached"].sum()))
+        reached[rule] = counts
         e.close()
-    assert reached[0] == 4 and reached[2] == 0
-    with pytest.raises(ValueError, match="air_hold_tips"):
-        VisualReorientConfig(air_hold_tips=-1)
+    # (a world that already fell and restarted may have turned more than 0.4 rad in a step)
+    assert reached["off"][0] == n and reached["off"][1] >= n // 2
+    assert reached["speed"] == [0, 0] and reached["tips"] == [0, 0]
+    for bad in (dict(air_hold_tips=-1), dict(air_hold_speed=-0.1)):
+        with pytest.raises(ValueError, match="air_hold"):
+            VisualReorientConfig(**bad)
 
 
 def test_gym_make_and_info():

@@ -184,11 +184,14 @@ class VisualReorientConfig:
     """air: the object's start height (m) on the support, between the fingertips."""
     support_steps: int = 12
     """air: control steps after which the support is withdrawn (1 s at 12 Hz)."""
-    air_hold_tips: int = 2
+    air_hold_speed: float = 0.3
     """air: a target counts as reached (reward, new target, success) only once the support
-    is withdrawn and at least this many fingertips touch the object, so that an object
-    tumbling through the target as it falls, or turned on the support, is not a success
-    (an untrained teacher's first iteration reached 13 % of its targets so). 0: any time."""
+    is withdrawn and the object moves slower than this (m/s), so that an object tumbling
+    through its target as it falls (0.8 m/s one control step after it leaves the fingers),
+    or turned on the support, is not a success. 0: no speed rule."""
+    air_hold_tips: int = 0
+    """air: with the rule above, also at least this many fingertips touching the object
+    (0: any hold, a cradle of finger links too)."""
     target_pos: tuple[float, float, float] = (0.16, 0.0, 0.06)
     """Where the target marker is drawn (m, world; visual only)."""
     done_action: bool = False
@@ -217,10 +220,10 @@ class VisualReorientConfig:
                 "steps_per_target and max_episode_steps must be >= 1, got "
                 f"{self.steps_per_target} and {self.max_episode_steps}"
             )
-        if self.support_steps < 0 or self.air_hold_tips < 0:
+        if self.support_steps < 0 or self.air_hold_tips < 0 or not self.air_hold_speed >= 0:
             raise ValueError(
-                "support_steps and air_hold_tips must be >= 0, got "
-                f"{self.support_steps} and {self.air_hold_tips}"
+                "support_steps, air_hold_tips and air_hold_speed must be >= 0, got "
+                f"{self.support_steps}, {self.air_hold_tips} and {self.air_hold_speed}"
             )
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
@@ -672,11 +675,13 @@ class VisualReorientTask(TargetCurriculum):
         self.steps_on_target += 1
         self.episode_steps += 1
         success = angle < cfg.success_tolerance
-        if self.air and cfg.air_hold_tips > 0:
-            # held by the hand: the support gone during the step just run, tips on the object
-            held = (self.episode_steps > cfg.support_steps) & (
-                st.tip_touch.sum(-1) >= cfg.air_hold_tips
-            )
+        if self.air and (cfg.air_hold_speed > 0 or cfg.air_hold_tips > 0):
+            # held by the hand: the support gone during the step just run, not falling
+            held = self.episode_steps > cfg.support_steps
+            if cfg.air_hold_speed > 0:
+                held = held & (st.obj_linvel.norm(dim=-1) < cfg.air_hold_speed)
+            if cfg.air_hold_tips > 0:
+                held = held & (st.tip_touch.sum(-1) >= cfg.air_hold_tips)
             success = success & held
             terms["success"] = success.float()
         declared = self.declared.clone()
