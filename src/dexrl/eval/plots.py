@@ -120,10 +120,12 @@ def _kde_panels(axes, pos: np.ndarray, target: np.ndarray, label: str | None, li
 
 
 def _limits(sets: list[np.ndarray], target: np.ndarray) -> list[tuple[float, float]]:
+    """Per axis: the 0.5–99.5 % range of every set and the target, 1 cm wider (a dropped
+    cube's few far positions would squeeze the curves into a sliver)."""
     lim = []
     for i in range(3):
-        lo = min([float(target[i])] + [float(p[:, i].min()) for p in sets if len(p)])
-        hi = max([float(target[i])] + [float(p[:, i].max()) for p in sets if len(p)])
+        lo = min([float(target[i])] + [float(np.percentile(p[:, i], 0.5)) for p in sets if len(p)])
+        hi = max([float(target[i])] + [float(np.percentile(p[:, i], 99.5)) for p in sets if len(p)])
         lim.append((lo - 0.01, hi + 0.01))
     return lim
 
@@ -134,10 +136,15 @@ def _finish(fig, axes, target: np.ndarray, title: str, path: Path) -> None:
         ax.set_xlabel(f"{_AXES[i]} [m]")
         ax.set_ylabel("density")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    if len(labels) > 1:  # below the panels, where it hides no curve
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
+    else:
+        axes[0].legend(fontsize=8)
+        fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -160,7 +167,7 @@ def position_kde_compare(sets: dict[str, np.ndarray], target: np.ndarray, path: 
     labelled position set [P, 3] (with and without the target position, say), and the
     target position they share."""
     target = np.asarray(target)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8))
     lim = _limits(list(sets.values()), target)
     for label, pos in sets.items():
         _kde_panels(axes, np.asarray(pos), target, label, lim)
