@@ -265,7 +265,8 @@ def test_air_success_needs_the_hand_to_hold_the_object():
     n = 6
     reached = {}
     for rule in ("off", "speed", "tips"):
-        kw = {"off": dict(air_hold_speed=0.0), "speed": {}, "tips": dict(air_hold_tips=2)}[rule]
+        kw = {"off": dict(air_hold_speed=0.0), "speed": {},
+              "tips": dict(air_hold_speed=0.0, air_hold_tips=2)}[rule]  # fmt: skip
         e = registry.make_env("visual-reorient", n, "four-finger", seed=0, nthread=1,
                               setting="air", preset_name="cpu", **kw)  # fmt: skip
         zero = torch.zeros((n, e.num_actions))
@@ -274,6 +275,8 @@ def test_air_success_needs_the_hand_to_hold_the_object():
             e.reset()
             for _ in range(k):
                 e.step(zero)
+            past = e.task.episode_steps >= e.task.cfg.support_steps
+            assert bool(past.any()) == (k > 0)  # some worlds' objects are falling now
             e.task.target_quat[:] = e.state().obj_quat
             _, _, _, _, ex = e.step(zero)
             counts.append(int(ex["metrics"]["targets_reached"].sum()))
