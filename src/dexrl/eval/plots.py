@@ -103,7 +103,7 @@ def training_curves(
 _AXES = ("X (transverse)", "Y (longitudinal)", "Z (height)")
 
 
-def _kde_panels(axes, pos: np.ndarray, target: np.ndarray, label: str | None, lim) -> None:
+def _kde_panels(axes, pos: np.ndarray, label: str | None, lim) -> None:
     """One KDE curve per axis of ``pos`` [P, 3] over the grid limits ``lim`` [(lo, hi)] * 3."""
     rng = np.random.default_rng(0)
     if len(pos) > 20000:  # KDE cost grows with points × grid; a sample is plenty
@@ -155,7 +155,7 @@ def position_kde(npz: Path, out_dir: Path, title: str = "") -> list[Path]:
     d = np.load(npz)
     pos, target = d["positions"], d["target_position"]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
-    _kde_panels(axes, pos, target, None, _limits([pos], target))
+    _kde_panels(axes, pos, None, _limits([pos], target))
     path = out_dir / f"kde_{npz.stem.removeprefix('positions_')}.png"
     _finish(fig, axes, target, title, path)
     return [path]
@@ -170,6 +170,6 @@ def position_kde_compare(sets: dict[str, np.ndarray], target: np.ndarray, path: 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8))
     lim = _limits(list(sets.values()), target)
     for label, pos in sets.items():
-        _kde_panels(axes, np.asarray(pos), target, label, lim)
+        _kde_panels(axes, np.asarray(pos), label, lim)
     _finish(fig, axes, target, title, path)
     return path

@@ -71,7 +71,8 @@ def eval_main(target: str, argv: list[str]) -> int:
             lab = "with target position" if has else "without target position"
             labels[f"{lab} ({Path(t).name})"] = res[t]
         table = compare_table(labels)
-        out = open_target(target)[1] / "eval" / f"compare_{Path(args.compare).name}.md"
+        root = open_target(target)[1]
+        out = root / "eval" / f"compare_{Path(args.compare).name}.md"
         atomic_write_text(out, table)
         print(table)
         print(f"dexrl: comparison written to {out}")
@@ -83,7 +84,7 @@ def eval_main(target: str, argv: list[str]) -> int:
             kde = plots.position_kde_compare(
                 {lab: r["positions"] for lab, r in labels.items()},
                 next(iter(res.values()))["target_position"],
-                open_target(target)[1] / "plots" / f"kde_compare_{Path(args.compare).name}.png",
+                root / "plots" / f"kde_compare_{Path(args.compare).name}.png",
                 title="cube position in the palm frame, the protocol's episodes",
             )
             print(f"dexrl: KDE of both runs written to {kde}")
