@@ -195,6 +195,22 @@ def test_set_parses_types():
     assert e.target_max_angle < 1  # the cpu task preset's curriculum
 
 
+def test_cpu_preset_is_the_recipe_and_changes_the_learner_for_this_task_only():
+    from dexrl.learners import rsl_ppo
+    from dexrl.runs.lifecycle import resolve_config
+
+    cfg = resolve_config("reorient", "cpu", [])
+    # trial R15's recipe: relative targets of 1/12 rad per step, an MLP actor, init_std 0.8
+    assert cfg.task.relative_step == pytest.approx(1 / 12) and cfg.task.action_mode == "relative"
+    assert cfg.learner.rnn_type == "none" and cfg.learner.init_std == 0.8
+    # the learner's own preset is untouched: rotate-z (the same learner) keeps it
+    other = resolve_config("rotate-z", "cpu", [])
+    assert other.learner == rsl_ppo.PRESETS["cpu"] and rsl_ppo.PRESETS["cpu"].rnn_type == "lstm"
+    # --set still wins over the task's change, and the paper preset has none
+    assert resolve_config("reorient", "cpu", ["rnn_type=lstm"]).learner.rnn_type == "lstm"
+    assert resolve_config("reorient", "paper", []).learner == rsl_ppo.PRESETS["paper"]
+
+
 def test_sigterm_saves_checkpoint(tmp_path, capsys):
     import os
     import signal

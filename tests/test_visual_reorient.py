@@ -377,6 +377,11 @@ def test_synthetic_points_move_with_the_bodies_in_the_base_frame():
     torch.testing.assert_close(sp[:, :27], obs["student"])
     torch.testing.assert_close(sp[:, 27:30], st.obj_pos)
     torch.testing.assert_close(sp[:, 30:34], st.obj_quat)
+    # the other diagnostic: the senses and the pose label only (position, rotation to goal)
+    sr = obs["student_relpose"]
+    assert sr.shape == (3, 27 + 9)
+    torch.testing.assert_close(sr[:, :27], obs["student"])
+    torch.testing.assert_close(sr[:, 27:], obs["pose_label"])
     # the student's senses with the joint velocities and the target's clock, after a few
     # steps (the fingers move, the clock runs)
     for _ in range(3):

@@ -39,6 +39,10 @@ class TaskEntry:
     such as a grasp attempt), built by its learner; ``hands`` then lists its hands."""
     hands: str = ""
     """``module:ATTR``, the hand (gripper) names a non-batch task accepts."""
+    learner_presets: str = ""
+    """``module:DICT``, {learner family: {preset name: {field: value}}}: this task's changes to
+    a learner's preset of that name (a learner's presets are shared by every task it trains;
+    a task whose recipe needs, say, another network names the difference here)."""
 
 
 TASKS: dict[str, TaskEntry] = {}
@@ -57,6 +61,7 @@ register(
         task="dexrl.tasks.reorient:ReorientTask",
         config="dexrl.tasks.reorient:ReorientConfig",
         presets="dexrl.tasks.reorient:PRESETS",
+        learner_presets="dexrl.tasks.reorient:LEARNER_PRESETS",
         learner="rsl-ppo",
         evaluation="dexrl.eval.reorient_cli",
         description="in-hand cube reorientation to SO(3) targets (docs/tasks/reorient.md)",
@@ -160,6 +165,12 @@ def preset(name: str, preset_name: str) -> Any:
     if preset_name not in p:
         raise KeyError(f"unknown preset '{preset_name}' of {name}; valid presets: {', '.join(p)}")
     return p[preset_name]
+
+
+def learner_preset_changes(name: str, family: str, preset_name: str) -> dict[str, Any]:
+    """Task ``name``'s changes to learner ``family``'s preset ``preset_name`` ({} if none)."""
+    ref = get(name).learner_presets
+    return dict(load(ref).get(family, {}).get(preset_name, {})) if ref else {}
 
 
 def default_hand(name: str) -> str:

@@ -15,6 +15,7 @@ strings.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 from dataclasses import dataclass
@@ -51,12 +52,14 @@ def learner_module(task: str, family: str | None = None):
 def resolve_config(
     task: str, preset_name: str, sets: list[str], learner: str | None = None
 ) -> RunConfig:
-    """Task preset + learner preset of the same name, then ``--set`` items (errors list keys).
+    """Task preset + learner preset of the same name (with the task's changes to it,
+    :func:`dexrl.registry.learner_preset_changes`), then ``--set`` items (errors list keys).
 
     A key may be a full path (``task.scene.control_hz``, ``learner.num_envs``) or a unique
     suffix of one (``control_hz``, ``num_envs``, ``weights.dist``)."""
     task_presets = registry.presets(task)
-    learner = learner_module(task, learner)
+    family = learner or registry.get(task).learner
+    learner = learner_module(task, family)
     valid = sorted(set(task_presets) | set(learner.PRESETS))
     if preset_name not in valid:
         raise KeyError(
@@ -64,6 +67,9 @@ def resolve_config(
         )
     task_cfg = task_presets.get(preset_name, task_presets["paper"])
     learner_cfg = learner.PRESETS.get(preset_name, learner.PRESETS["paper"])
+    changes = registry.learner_preset_changes(task, family, preset_name)
+    if changes:
+        learner_cfg = dataclasses.replace(learner_cfg, **changes)
     return config_mod.apply_sets(RunConfig(task_cfg, learner_cfg), sets)
 
 

@@ -20,6 +20,7 @@ from dexrl.models.scenes import OBJECT_JOINT, TARGET_BODY, reorient_scene
 from dexrl.tasks.base import Reset, StepResult, end_reasons
 from dexrl.tasks.curriculum import TargetCurriculum
 from dexrl.tasks.reorient_config import (  # noqa: F401 - the task's public names
+    LEARNER_PRESETS,
     PRESETS,
     REWARD_TERMS,
     ReorientConfig,

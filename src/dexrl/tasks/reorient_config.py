@@ -230,13 +230,17 @@ def grasp_fraction(actuator: str) -> float | None:
 # - a target curriculum: targets near the cube's orientation first (≤ 0.8 rad), widened by
 #   0.1 rad whenever more than 30 % of the targets of an iteration were reached; evaluation
 #   always uses the paper's uniform SO(3) targets;
-# - relative joint targets (1/24 rad per step at |a| = 1) from a grasp posture around the cube
-#   (trial T1 against T2: on targets ≤ 0.8 rad, 0.64 consecutive successes against random's
-#   0.31 after 2.1 M steps, where absolute targets + EMA gave 0.31 against 0.30);
+# - relative joint targets from a grasp posture around the cube (trial T1 against T2: on
+#   targets ≤ 0.8 rad, 0.64 consecutive successes against random's 0.31 after 2.1 M steps,
+#   where absolute targets + EMA gave 0.31 against 0.30), 1/12 rad per step at |a| = 1 (trial
+#   R15 against R12's 1/24: the curriculum at 1.9–2.0 rad by 4.5–5.6 M steps against 1.6);
 # - 20 Hz control with 5 physics steps of 10 ms (the seed's own 8 s / 160 steps);
 # - a progress term, 100 per radian turned toward the target (trial R9 against R3: on targets
 #   ≤ 0.8 rad 1.49 targets per episode after 15.1 M steps, where R3 had 1.28 after 19.6 M;
-#   level on the protocol, 0.073 against 0.070).
+#   level on the protocol, 0.073 against 0.070);
+# - with rsl-ppo, :data:`LEARNER_PRESETS`' changes to its ``cpu`` preset.
+# Together they are trial R15's recipe, the shipped policy's (0.197 on the protocol at 35.7 M
+# steps; random 0.020).
 PRESETS: dict[str, ReorientConfig] = {
     "paper": ReorientConfig(),
     "cpu": ReorientConfig(
@@ -246,6 +250,15 @@ PRESETS: dict[str, ReorientConfig] = {
         curriculum_threshold=0.3,
         reset_posture="grasp",
         action_mode="relative",
+        relative_step=1.0 / 12.0,
         scene=ReorientSceneConfig(control_hz=20.0, substeps=5),
     ),
+}
+
+# This task's changes to its learners' presets of the same name (``dexrl.registry``): for
+# rsl-ppo's ``cpu`` preset an MLP actor in place of the LSTM (trial R3 against R4: level or
+# ahead at equal steps, 1.3× the env-steps/s) and more exploration noise at the start,
+# init_std 0.8 in place of 0.5 (trial R12 against R9: ahead at equal steps throughout).
+LEARNER_PRESETS: dict[str, dict[str, dict]] = {
+    "rsl-ppo": {"cpu": {"rnn_type": "none", "init_std": 0.8}},
 }

@@ -727,7 +727,9 @@ class VisualReorientTask(TargetCurriculum):
         current target's time left: what a real hand also measures), ``student_pose`` (a
         diagnostic: ``student`` and the object's position and
         orientation, the target's and their difference, what a perfect point encoder would
-        read from the cloud) and ``pose_label`` (privileged, :func:`pose_label`: the label of
+        read from the cloud), ``student_relpose`` (a diagnostic: ``student`` and
+        :func:`pose_label`, what the clouds show of the pose without a model of the shape)
+        and ``pose_label`` (privileged, :func:`pose_label`: the label of
         a point student's auxiliary pose head)."""
         rz, dev = self.cfg.randomization, self.device
         jp, op = st.joint_pos, st.obj_pos
@@ -784,4 +786,8 @@ class VisualReorientTask(TargetCurriculum):
             # the label of a point student's pose head (rsl-distill ``pose_label``): what the
             # cloud shows of the object's pose against the goal's, each entry of order 1
             out["pose_label"] = pose_label(op, rel)
+            # a diagnostic: the student's senses plus only what the clouds show without a
+            # model of the shape (the object's position, its rotation against the goal's),
+            # not its orientation in its mesh frame, which ``student_pose`` also gives
+            out["student_relpose"] = torch.cat((out["student"], out["pose_label"]), -1)
         return out
