@@ -290,6 +290,45 @@ def test_air_success_needs_the_hand_to_hold_the_object():
             VisualReorientConfig(**bad)
 
 
+def test_success_hold_steps_count_a_target_only_after_it_is_held():
+    # the target set to the object's own orientation on the table: reached at once with the
+    # rule off; with 3 steps, first at the third step within the tolerance (a resting object
+    # stays there under zero actions), and a new target resets the count
+    n = 4
+    first = {}
+    for hold in (1, 3):
+        e = registry.make_env("visual-reorient", n, "three-finger", seed=0, nthread=1,
+                              preset_name="cpu", success_hold_steps=hold)  # fmt: skip
+        zero = torch.zeros((n, e.num_actions))
+        e.reset()
+        for _ in range(5):  # settle
+            e.step(zero)
+        steps = []
+        for k in range(1, 5):
+            e.task.target_quat[:] = e.state().obj_quat  # kept at the (resting) object's
+            _, _, _, _, ex = e.step(zero)
+            if int(ex["metrics"]["targets_reached"].sum()) == n:
+                steps.append(k)
+                break
+        first[hold] = steps
+        assert int(e.task.steps_within.sum()) == 0  # the new targets restart the count
+        e.close()
+    assert first == {1: [1], 3: [3]}
+    with pytest.raises(ValueError, match="success_hold_steps must be >= 1, got 0"):
+        VisualReorientConfig(success_hold_steps=0)
+
+
+def test_eval_summary_dwell_is_over_the_episodes_that_reached_the_tolerance():
+    from dexrl.eval.visual_reorient_cli import summarise
+
+    ep = {k: np.zeros(3) for k in ("success", "time_to_success", "targets", "final_angle",
+                                   "end_reason", "episode_steps", "closest_angle")}  # fmt: skip
+    ep.update(reached_any=np.array([1.0, 0.0, 1.0]), dwell=np.array([2.0, 0.0, 4.0]))
+    assert summarise(ep)["dwell"] == 3.0
+    ep["reached_any"][:] = 0
+    assert math.isnan(summarise(ep)["dwell"])
+
+
 def test_gym_make_and_info():
     env = gym.make("dexrl/VisualReorient-v0", hand="three-finger", objects="held-out")
     obs, info = env.reset(seed=0)
@@ -330,6 +369,8 @@ def test_cli_train_eval_plot(tmp_path):
     # reached at some moment, said done or not: never less often than success
     assert res["all"]["success"] <= res["all"]["reached_any"] <= 1
     assert 0 <= res["all"]["closest_angle"] <= math.pi
+    d = res["all"]["dwell"]  # steps within the tolerance, over the episodes that got there
+    assert (math.isnan(d) and res["all"]["reached_any"] == 0) or d >= 1
     assert "at some moment" in (run / "eval" / "trained.md").read_text()
     assert res["objects"]
     assert main(["eval", str(run), *ev, "--policy", "random", "--objects", "held-out"]) == 0

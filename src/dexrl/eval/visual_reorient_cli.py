@@ -49,16 +49,19 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
     ``final_angle`` (rad), ``end_reason``, ``episode_steps``, ``object_id``, and
     ``closest_angle`` (rad: the smallest angle to the first target before it was reached) and
     ``reached_any`` (1 where that came within the success tolerance), so that a student which
-    gets there but does not say done shows apart from one that never gets there."""
+    gets there but does not say done shows apart from one that never gets there, and
+    ``dwell`` (control steps within the tolerance of the first target: a policy that passes
+    through it leaves a student's done head a step or two)."""
     n = env.num_envs
     task = env.task
     quota = protocol.episode_quota(n, episodes)
     count = torch.zeros(n, dtype=torch.long)
     first = torch.full((n,), -1, dtype=torch.long)
     keys = ("success", "time_to_success", "targets", "final_angle", "end_reason",
-            "episode_steps", "object_id", "closest_angle", "reached_any")  # fmt: skip
+            "episode_steps", "object_id", "closest_angle", "reached_any", "dwell")  # fmt: skip
     tol = float(task.cfg.success_tolerance)
     closest = torch.full((n,), math.inf)
+    dwell = torch.zeros(n)
     out: dict[str, list] = {k: [] for k in keys}
     actor.reset(None)
     obs = env.get_observations()
@@ -73,6 +76,7 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
         on_first = first < 0
         hit = (m["targets_reached"] > 0) & on_first
         closest = torch.where(on_first, torch.minimum(closest, m["angle_to_target"]), closest)
+        dwell += (on_first & (m["angle_to_target"] < tol)).float()
         first[hit] = steps[hit]
         ended = (done & active).nonzero().flatten()
         if ended.numel():
@@ -86,9 +90,11 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
             out["object_id"].append(obj[ended].long())
             out["closest_angle"].append(closest[ended].double())
             out["reached_any"].append(((closest[ended] < tol) | (t >= 0)).double())
+            out["dwell"].append(dwell[ended].double())
             count[ended] += 1
         first[done] = -1
         closest[done] = math.inf
+        dwell[done] = 0
         steps[done] = 0
         with torch.inference_mode():
             actor.reset(done)
@@ -112,6 +118,10 @@ def summarise(ep: dict[str, np.ndarray]) -> dict:
         # within the success tolerance at some moment of the first target
         "reached_any": float(np.mean(ep["reached_any"])) if len(r) else 0.0,
         "closest_angle": float(np.mean(ep["closest_angle"])) if len(r) else float("nan"),
+        # of those, the mean number of control steps spent within it
+        "dwell": float(np.mean(ep["dwell"][ep["reached_any"] > 0]))
+        if "dwell" in ep and (ep["reached_any"] > 0).any()
+        else float("nan"),
     }
 
 
@@ -151,7 +161,8 @@ def markdown_table(result: dict, title: str = "") -> str:
     if "reached_any" in a:
         lines += ["", f"Within the success tolerance of the first target at some moment, said "
                   f"done or not (all seeds): {a['reached_any']:.2f} of the episodes; closest "
-                  f"approach {a['closest_angle']:.2f} rad on average."]  # fmt: skip
+                  f"approach {a['closest_angle']:.2f} rad on average; those episodes spent "
+                  f"{a.get('dwell', math.nan):.1f} control steps within it."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

@@ -192,6 +192,14 @@ class VisualReorientConfig:
     air_hold_tips: int = 0
     """air: with the rule above, also at least this many fingertips touching the object
     (0: any hold, a cradle of finger links too)."""
+    success_hold_steps: int = 1
+    """Without ``done_action`` (the teacher's training and evaluation): a target counts as
+    reached (reward, new target, success) only after the object has been within the
+    tolerance for this many consecutive control steps (after the air rules above). 1: at
+    once, as the paper. A teacher that passes through its target in a step or two leaves its
+    student no time to say done (trial S17: 1–4 steps within the tolerance, median 2.5); one
+    that must hold it there stops at it. A student's declared done is judged by the bare
+    tolerance, as the paper's."""
     target_pos: tuple[float, float, float] = (0.16, 0.0, 0.06)
     """Where the target marker is drawn (m, world; visual only)."""
     done_action: bool = False
@@ -225,6 +233,8 @@ class VisualReorientConfig:
                 "support_steps, air_hold_tips and air_hold_speed must be >= 0, got "
                 f"{self.support_steps}, {self.air_hold_tips} and {self.air_hold_speed}"
             )
+        if self.success_hold_steps < 1:
+            raise ValueError(f"success_hold_steps must be >= 1, got {self.success_hold_steps}")
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
         if self.depth_width < 8 or self.depth_points < 1 or not 0 <= self.depth_dropout < 1:
@@ -406,6 +416,7 @@ class VisualReorientTask(TargetCurriculum):
         self.start_z = z(n, device=dev)
         self.lowest = z(n, device=dev)
         self.steps_on_target = z(n, dtype=torch.long, device=dev)
+        self.steps_within = z(n, dtype=torch.long, device=dev)  # consecutive, within tol
         self.episode_steps = z(n, dtype=torch.long, device=dev)
         self.consecutive_successes = z(n, dtype=torch.long, device=dev)
         self.target = z((n, model.nu), device=dev)
@@ -608,6 +619,7 @@ class VisualReorientTask(TargetCurriculum):
         self.remember_angle(quat, ids)
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
+        self.steps_within[ids] = 0
         self.episode_steps[ids] = 0
         self.consecutive_successes[ids] = 0
         self.target[ids] = ctrl
@@ -684,6 +696,11 @@ class VisualReorientTask(TargetCurriculum):
                 held = held & (st.tip_touch.sum(-1) >= cfg.air_hold_tips)
             success = success & held
             terms["success"] = success.float()
+        if cfg.success_hold_steps > 1 and not cfg.done_action:
+            # held at the target: within the tolerance for the last success_hold_steps steps
+            self.steps_within = torch.where(success, self.steps_within + 1, 0)
+            success = self.steps_within >= cfg.success_hold_steps
+            terms["success"] = success.float()
         declared = self.declared.clone()
         hit = success.new_zeros(0, dtype=torch.long)
         if cfg.done_action:
@@ -696,6 +713,7 @@ class VisualReorientTask(TargetCurriculum):
             if hit.numel():
                 self.target_quat[hit] = self.sample_targets(st.obj_quat[hit], generator)
                 self.steps_on_target[hit] = 0
+                self.steps_within[hit] = 0
         self.advance_angle(angle, st.obj_quat, hit)
         self.consecutive_successes += reached.long()
         dropped = terms["drop"] < 0
