@@ -197,7 +197,7 @@ class VisualReorientConfig:
     reached (reward, new target, success) only after the object has been within the
     tolerance for this many consecutive control steps (after the air rules above). 1: at
     once, as the paper. A teacher that passes through its target in a step or two leaves its
-    student no time to say done (trial S17: 1–4 steps within the tolerance, median 2.5); one
+    student no time to say done (trial S17: 3.1 steps within the tolerance on average); one
     that must hold it there stops at it. A student's declared done is judged by the bare
     tolerance, as the paper's."""
     target_pos: tuple[float, float, float] = (0.16, 0.0, 0.06)
