@@ -18,7 +18,8 @@ from dexrl.cli import main
 from dexrl.learners import rsl_distill, rsl_ppo
 
 TEACHER = [  # a recurrent teacher (reorient's cpu preset is an MLP): the harder path
-    "--set", "rnn_type=lstm", "--set", "num_envs=4", "--set", "num_steps_per_env=6", "--set", "rnn_hidden_dim=8",
+    "--set", "rnn_type=lstm", "--set", "rnn_hidden_dim=8",
+    "--set", "num_envs=4", "--set", "num_steps_per_env=6",
     "--set", "actor_hidden_dims=(16,)", "--set", "critic_hidden_dims=(16,)",
     "--set", "num_mini_batches=2", "--set", "num_learning_epochs=1",
 ]  # fmt: skip

@@ -303,17 +303,18 @@ def test_success_hold_steps_count_a_target_only_after_it_is_held():
         e.reset()
         for _ in range(5):  # settle
             e.step(zero)
-        steps = []
-        for k in range(1, 5):
+        k, reached = 0, torch.zeros(n, dtype=torch.bool)
+        while not reached.any() and k < 5:
+            k += 1
             e.task.target_quat[:] = e.state().obj_quat  # kept at the (resting) object's
             _, _, _, _, ex = e.step(zero)
-            if int(ex["metrics"]["targets_reached"].sum()) == n:
-                steps.append(k)
-                break
-        first[hold] = steps
-        assert int(e.task.steps_within.sum()) == 0  # the new targets restart the count
+            reached = ex["metrics"]["targets_reached"] > 0
+        assert bool(reached.all())  # every world, at the same step
+        first[hold] = k
+        if hold > 1:  # it counted up to the hold, and the new targets restart it
+            assert int(e.task.steps_within.sum()) == 0
         e.close()
-    assert first == {1: [1], 3: [3]}
+    assert first == {1: 1, 3: 3}
     with pytest.raises(ValueError, match="success_hold_steps must be >= 1, got 0"):
         VisualReorientConfig(success_hold_steps=0)
 

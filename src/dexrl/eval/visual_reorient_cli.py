@@ -120,7 +120,7 @@ def summarise(ep: dict[str, np.ndarray]) -> dict:
         "closest_angle": float(np.mean(ep["closest_angle"])) if len(r) else float("nan"),
         # of those, the mean number of control steps spent within it
         "dwell": float(np.mean(ep["dwell"][ep["reached_any"] > 0]))
-        if "dwell" in ep and (ep["reached_any"] > 0).any()
+        if (ep["reached_any"] > 0).any()
         else float("nan"),
     }
 

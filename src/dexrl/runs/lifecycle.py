@@ -15,10 +15,9 @@ strings.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +68,7 @@ def resolve_config(
     learner_cfg = learner.PRESETS.get(preset_name, learner.PRESETS["paper"])
     changes = registry.learner_preset_changes(task, family, preset_name)
     if changes:
-        learner_cfg = dataclasses.replace(learner_cfg, **changes)
+        learner_cfg = replace(learner_cfg, **changes)
     return config_mod.apply_sets(RunConfig(task_cfg, learner_cfg), sets)
 
 

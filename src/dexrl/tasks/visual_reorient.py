@@ -196,10 +196,9 @@ class VisualReorientConfig:
     """Without ``done_action`` (the teacher's training and evaluation): a target counts as
     reached (reward, new target, success) only after the object has been within the
     tolerance for this many consecutive control steps (after the air rules above). 1: at
-    once, as the paper. A teacher that passes through its target in a step or two leaves its
-    student no time to say done (trial S17: 3.1 steps within the tolerance on average); one
-    that must hold it there stops at it. A student's declared done is judged by the bare
-    tolerance, as the paper's."""
+    once, as the paper. Students pass through their targets in about 3 steps, too few for
+    their done head (trial S17); one distilled from a teacher trained with 3 (V6) stayed 9.6
+    (S19). A student's declared done is judged by the bare tolerance, as the paper's."""
     target_pos: tuple[float, float, float] = (0.16, 0.0, 0.06)
     """Where the target marker is drawn (m, world; visual only)."""
     done_action: bool = False
