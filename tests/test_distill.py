@@ -145,6 +145,9 @@ def test_config_documented_validated_roundtrip():
     for bad in ({"loss_type": "l1"}, {"rnn_type": "rnn"}, {"gradient_length": 0}):
         with pytest.raises(ValueError):
             rsl_distill.Config(**bad)
+    for bad in ({"done_label_clip": -0.1, "done_label": True}, {"done_label_clip": 0.4}):
+        with pytest.raises(ValueError, match="done_label_clip"):
+            rsl_distill.Config(**bad)
     cfg = rsl_distill.Config(teacher="runs/reorient/t", hidden_dims=(8, 4))
     assert cfg.teacher == os.path.abspath("runs/reorient/t")  # resolved, never read
     assert config_mod.from_dict(rsl_distill.Config, config_mod.to_dict(cfg)) == cfg

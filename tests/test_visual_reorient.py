@@ -3,6 +3,7 @@ reward terms c1…c7, the ends, and the CLI end to end (docs/tasks/visual-dexter
 
 import json
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import mujoco
@@ -579,6 +580,14 @@ def test_student_done_head_is_labelled_with_the_orientation_error(tmp_path):
     st = env.task.read(env.sim)
     err = quat_angle(st.obj_quat, env.task.target_quat)
     torch.testing.assert_close(obs["aux"][:, 0], 0.4 - err)
+    # done_label_clip: the same label, clipped; the actions are unchanged
+    clipped = rsl_distill.make_distill(env, replace(run.cfg.learner, done_label_clip=0.05),
+                                       Run.open(teacher).cfg.learner)  # fmt: skip
+    clipped.teacher.load_state_dict(alg.teacher.state_dict())
+    got = clipped.teacher(obs)
+    torch.testing.assert_close(got[:, :-1], labels[:, :-1])
+    torch.testing.assert_close(got[:, -1:], obs["aux"].clamp(-0.05, 0.05))
+    assert (obs["aux"].abs() > 0.05).any()  # the clip acts on these states
     env.close()
 
 

@@ -558,23 +558,29 @@ class RNNClippedTeacher(_ClippedLabel, RNNModel):
 class _ErrorLabel(_ClippedLabel):
     """Mixin: the wrapped teacher acts as trained (its actions clipped, :class:`_ClippedLabel`)
     and appends the env's ``aux`` observation (tol − orientation error, rad, privileged) as
-    one more output, the label of the student's auxiliary head. Its parameters are exactly the
-    teacher's (the PPO checkpoint loads strictly); only ``output_dim`` is one less than the
-    env's action count."""
+    one more output, the label of the student's auxiliary head, clipped to [−label_clip,
+    label_clip] where ``label_clip`` > 0 (rsl-distill ``done_label_clip``). Its parameters are
+    exactly the teacher's (the PPO checkpoint loads strictly); only ``output_dim`` is one less
+    than the env's action count."""
 
     label_group = "aux"
 
-    def __init__(self, obs, obs_groups, obs_set, output_dim, *args, **kwargs) -> None:
+    def __init__(self, obs, obs_groups, obs_set, output_dim, *args, label_clip: float = 0.0,
+                 **kwargs) -> None:  # fmt: skip
         if self.label_group not in obs.keys():
             raise ValueError(
                 f"the done label needs the env's '{self.label_group}' observation group "
                 "(visual-reorient: --set done_action=true)"
             )
         super().__init__(obs, obs_groups, obs_set, output_dim - 1, *args, **kwargs)
+        self.label_clip = float(label_clip)
 
     def forward(self, obs, masks=None, hidden_state=None, stochastic_output=False):
         act = super().forward(obs, masks, hidden_state, stochastic_output)
-        return torch.cat((act, obs[self.label_group].to(act.dtype)), -1)
+        label = obs[self.label_group].to(act.dtype)
+        if self.label_clip > 0:
+            label = label.clamp(-self.label_clip, self.label_clip)
+        return torch.cat((act, label), -1)
 
 
 class MLPTeacherWithErrorLabel(_ErrorLabel, MLPModel):

@@ -83,6 +83,13 @@ class Config:
     """The student's last action is an auxiliary head labelled with the env's ``aux`` group
     (tol − orientation error), which the env reads as its done action (visual-reorient with
     ``done_action=true``); the teacher acts on the other actions."""
+    done_label_clip: float = 0.0
+    """rad: the done head's label (tol − error) clipped to [−clip, clip] (0: as the env gives
+    it, down to tol − π). Unclipped, the head's squared error is spent on how far a far
+    target is, where most of its training states lie, and it under-predicts near the target,
+    where the sign decides done (trial S19, docs/tasks/visual-dexterity.md); clipped, every
+    state beyond tol + clip has the same label and the fit is spent at the boundary. The
+    student's done action stays in rad: its sign, and a shift of it, mean the same."""
     done_rule: str = "learned"
     """How the student decides its done action when it acts (``done_label`` point students):
     "learned" (the paper: the done head's sign), "estimate" (its point network's rotation
@@ -167,6 +174,10 @@ class Config:
                              f"point_goal_rotation=true and done_label=true")  # fmt: skip
         if not 0 < self.done_angle < math.pi:
             raise ValueError(f"done_angle must be in (0, π) rad, got {self.done_angle}")
+        if self.done_label_clip < 0 or (self.done_label_clip > 0 and not self.done_label):
+            raise ValueError(f"done_label_clip must be >= 0 (0: unclipped), and > 0 only with "
+                             f"done_label=true (got {self.done_label_clip}, done_label="
+                             f"{self.done_label})")  # fmt: skip
         if self.teacher_action_clip < 0:
             raise ValueError(f"teacher_action_clip must be >= 0 (0: unclipped), got "
                              f"{self.teacher_action_clip}")  # fmt: skip
@@ -228,6 +239,8 @@ def teacher_model_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config) -> dict:
         model["class_name"] = f"dexrl.learners.point_student:{kind}ClippedTeacher"
     if cfg.done_label or cfg.teacher_action_clip > 0:
         model["action_clip"] = cfg.teacher_action_clip
+    if cfg.done_label:
+        model["label_clip"] = cfg.done_label_clip
     return model
 
 
