@@ -89,7 +89,9 @@ class Config:
     target is, where most of its training states lie, and it under-predicts near the target,
     where the sign decides done (trial S19, docs/tasks/visual-dexterity.md); clipped, every
     state beyond tol + clip has the same label and the fit is spent at the boundary. The
-    student's done action stays in rad: its sign, and a shift of it, mean the same."""
+    student's done action stays in rad: its sign, and a shift of it, mean the same. Measured
+    negative (trial S21: S14 forked with 0.4 said done less often, held-out 0.04 against its
+    control's 0.07); kept as an option, off by default."""
     done_rule: str = "learned"
     """How the student decides its done action when it acts (``done_label`` point students):
     "learned" (the paper: the done head's sign), "estimate" (its point network's rotation
