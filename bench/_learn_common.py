@@ -59,8 +59,12 @@ def print_training(run: Path, a, rows: list[dict], trend_keys: tuple[str, ...]) 
     steps = rows[-1]["env_steps"] if rows else 0
     prev = [0.0] + [r["env_steps"] for r in rows[:-1]]
     secs = sum((r["env_steps"] - p0) / r["steps_per_s"] for r, p0 in zip(rows, prev)) or math.nan
+    from dexrl.runs.lifecycle import Run
+
+    opened = Run.open(run)  # the run's own hand and preset (with --skip-train, not the flags')
     print()
-    print(f"bench: {run}  hand {a.hand}  preset {a.preset}  sets {a.sets or '-'}")
+    print(f"bench: {run}  hand {opened.hand}  preset {opened.meta.get('preset', '?')}  "
+          f"sets {a.sets or '-'}")  # fmt: skip
     print(f"bench: training {len(rows)} iterations, {steps:,.0f} env steps in {secs / 60:.1f} min "
           f"→ {steps / secs:,.0f} env-steps/s incl. updates (summed iteration times)")  # fmt: skip
     for key in trend_keys:
