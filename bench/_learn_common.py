@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from dexrl.cli import main as dexrl_main
+from dexrl.runs.lifecycle import Run
 
 
 def parser(doc: str, episodes: int, num_envs: int) -> argparse.ArgumentParser:
@@ -53,18 +54,20 @@ def train_or_open(task: str, a, extra: list[str] = ()) -> tuple[int, Path]:
     return rc, run
 
 
-def print_training(run: Path, a, rows: list[dict], trend_keys: tuple[str, ...]) -> None:
-    """The run, its env-steps/s (seconds summed over iterations, so that resumed runs count
-    right) and the mean of each of ``trend_keys`` over the first and the last 10 iterations."""
+def print_training(run: Path, rows: list[dict], trend_keys: tuple[str, ...]) -> None:
+    """The run (its hand, preset, seed and ``--set`` as it was created: with ``--skip-train``
+    the bench's flags are not its), its env-steps/s (seconds summed over iterations, so that
+    resumed runs count right) and the mean of each of ``trend_keys`` over the first and the
+    last 10 iterations."""
     steps = rows[-1]["env_steps"] if rows else 0
     prev = [0.0] + [r["env_steps"] for r in rows[:-1]]
     secs = sum((r["env_steps"] - p0) / r["steps_per_s"] for r, p0 in zip(rows, prev)) or math.nan
-    from dexrl.runs.lifecycle import Run
-
-    opened = Run.open(run)  # the run's own hand and preset (with --skip-train, not the flags')
+    opened = Run.open(run)
+    argv = opened.meta.get("argv", [])
+    sets = [v for k, v in zip(argv, argv[1:]) if k == "--set"]
     print()
     print(f"bench: {run}  hand {opened.hand}  preset {opened.meta.get('preset', '?')}  "
-          f"sets {a.sets or '-'}")  # fmt: skip
+          f"seed {opened.seed}  sets {' '.join(sets) or '-'}")  # fmt: skip
     print(f"bench: training {len(rows)} iterations, {steps:,.0f} env steps in {secs / 60:.1f} min "
           f"→ {steps / secs:,.0f} env-steps/s incl. updates (summed iteration times)")  # fmt: skip
     for key in trend_keys:

@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
             res[pol] = json.loads((run / "eval" / f"{name}.json").read_text())["all"]
     cs_key = "final/consecutive_successes"
     first = [r for r in rows if math.isfinite(r.get(cs_key, math.nan))][:5]
-    print_training(run, a, rows, ("targets_reached", "metrics/angle_to_target", "reward"))
+    print_training(run, rows, ("targets_reached", "metrics/angle_to_target", "reward"))
     if first and rows:
         c0 = sum(r[cs_key] for r in first) / len(first)
         print(f"bench: training consecutive successes {c0:.3f} (first) → "

@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         if rc:
             return rc
         res[pol] = json.loads((run / "eval" / f"{pol}.json").read_text())["all"]
-    print_training(run, a, rows, ("final/rotation", "metrics/angvel_z", "reward"))
+    print_training(run, rows, ("final/rotation", "metrics/angvel_z", "reward"))
     print("\n| policy | rotation / episode (rad, ± std) | mean ω_z (rad/s) | rotation / s (rad/s) "
           "| steps / episode | drops / 100 |")  # fmt: skip
     print("|---|---|---|---|---|---|")

@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
              "metrics/tips_touching")  # fmt: skip
     if student:
         trend = ("loss_behavior", *trend[1:], "ended_by_finished", "metrics/declared_success")
-    print_training(run, a, rows, trend)
+    print_training(run, rows, trend)
     print("\n| objects | targets | policy | success | median time to success (s) | "
           "targets / episode | drops / 100 |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")

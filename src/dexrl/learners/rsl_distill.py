@@ -231,18 +231,17 @@ def student_groups(cfg: Config) -> list[str]:
 
 def teacher_model_cfg(cfg: Config, teacher_cfg: rsl_ppo.Config) -> dict:
     """The teacher's rsl_rl model config, exactly as trained, wrapped to clip its actions
-    (``teacher_action_clip``) and with ``done_label`` to append the error label
-    (:mod:`dexrl.learners.point_student`)."""
+    (``teacher_action_clip``) and with ``done_label`` to append the error label, clipped by
+    ``done_label_clip`` (:mod:`dexrl.learners.point_student`)."""
     model = rsl_ppo.train_cfg(teacher_cfg)["actor"]
     kind = "RNN" if model["class_name"] == "RNNModel" else "MLP"
     if cfg.done_label:
         model["class_name"] = f"dexrl.learners.point_student:{kind}TeacherWithErrorLabel"
+        model["label_clip"] = cfg.done_label_clip
     elif cfg.teacher_action_clip > 0:
         model["class_name"] = f"dexrl.learners.point_student:{kind}ClippedTeacher"
     if cfg.done_label or cfg.teacher_action_clip > 0:
         model["action_clip"] = cfg.teacher_action_clip
-    if cfg.done_label:
-        model["label_clip"] = cfg.done_label_clip
     return model
 
 
