@@ -110,6 +110,21 @@ def test_per_target_clocks_are_spread_after_a_resume_too(tmp_path):
         assert float(row["episodes_ended"]) > 0 and float(row["ended_by_timeout"]) > 0
 
 
+def test_an_adaptive_learning_rate_resumes_where_it_stood(tmp_path):
+    # KL far below a huge target: the adaptive schedule multiplies the rate by 1.5 once per
+    # iteration (its first mini-batch sees KL 0); a resume goes on from the saved rate, not
+    # from the config's start value
+    args = [*TINY, "--set", "schedule=adaptive", "--set", "desired_kl=1000",
+            "--set", "num_learning_epochs=2", "--set", "num_mini_batches=1", "--quiet"]  # fmt: skip
+    assert main(["train", "reorient", "--run-dir", str(tmp_path), "--name", "a", "--seed", "6",
+                 "--iterations", "2", *args]) == 0  # fmt: skip
+    run = tmp_path / "reorient" / "a"
+    assert main(["train", "reorient", "--resume", str(run), "--iterations", "1", "--quiet",
+                 "--threads", "1"]) == 0  # fmt: skip
+    lrs = [float(r["learning_rate"]) for r in _rows(run)]
+    assert lrs == pytest.approx([3e-4 * 1.5, 3e-4 * 1.5**2, 3e-4 * 1.5**3])
+
+
 def test_the_loop_does_not_judge_the_curriculum_before_the_clocks_settle(run):
     # a few steps per iteration, 160 per target: every row of this short run is within the
     # first steps_per_target steps of its (re)start, so none widened the range
@@ -387,6 +402,14 @@ def test_fork_continues_a_run_under_changed_settings(run, tmp_path, capsys):
         torch.load(run / "checkpoints" / "latest.pt", weights_only=True)["iteration"]
         == (src_ck["iteration"])
     )
+    # a fork's learning rate is its config's, not the one the optimiser state brings back
+    assert float(src_rows[-1]["learning_rate"]) == 3e-4
+    assert main([*args, "--name", "lr", "--set", "learning_rate=1e-4"]) == 0
+    lr = tmp_path / "reorient" / "lr"
+    assert float(_rows(lr)[-1]["learning_rate"]) == 1e-4
+    ck = torch.load(lr / "checkpoints" / "latest.pt", weights_only=False)
+    assert ck["learning_rate"] == 1e-4
+    assert all(g["lr"] == 1e-4 for g in ck["optimizer_state_dict"]["param_groups"])
     # refused before any folder exists: a shape change, no --set, no --name, an unknown key
     capsys.readouterr()
     for extra, msg in (

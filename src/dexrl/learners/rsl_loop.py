@@ -63,16 +63,23 @@ def checkpoint_state(algo: Algorithm, env, iteration: int, env_steps: int) -> di
 
 
 def restore(algo: Algorithm, env, checkpoint: dict, rng: bool = True, task_state: bool = True):
-    """The models (and optimiser), learning rate, RNGs and task state of a checkpoint."""
+    """The models (and optimiser), learning rate, RNGs and task state of a checkpoint.
+
+    The learning rate is the checkpoint's only under an adaptive schedule, whose current value
+    is state the run has learned. Otherwise it is the config's: the optimiser's state would
+    bring back the checkpoint's, so a fork's ``--set learning_rate=…`` would have trained at
+    the source's rate while its run.json said otherwise."""
     alg = algo.alg
+    configured = alg.learning_rate  # rsl_rl's load sets it from the optimiser's state
     try:
         alg.load(checkpoint, algo.load_cfg, strict=True)
     except (RuntimeError, KeyError, ValueError) as e:
         raise CheckpointError(f"checkpoint does not match this model ({e})") from e
-    if "learning_rate" in checkpoint:
+    alg.learning_rate = configured
+    if "learning_rate" in checkpoint and getattr(alg, "schedule", "fixed") == "adaptive":
         alg.learning_rate = checkpoint["learning_rate"]
-        for g in alg.optimizer.param_groups:
-            g["lr"] = alg.learning_rate
+    for g in alg.optimizer.param_groups:
+        g["lr"] = alg.learning_rate
     if rng:
         torch.set_rng_state(checkpoint["rng"]["torch"])
         env.generator.set_state(checkpoint["rng"]["env"].to(env.generator.device))
