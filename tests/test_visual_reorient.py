@@ -331,6 +331,33 @@ def test_eval_summary_dwell_is_over_the_episodes_that_reached_the_tolerance():
     assert math.isnan(summarise(ep)["dwell"])
 
 
+def test_eval_records_each_episodes_first_target_angle():
+    # targets drawn at U(max(tol + 0.05, θ/2), θ) from the reset orientation: every first
+    # target's angle lies in that range, read at the reset, not after the policy moved
+    from dexrl.envs.adapters import RslVecEnv
+    from dexrl.eval.visual_reorient_cli import run_episodes, summarise
+
+    class Zero:
+        def __call__(self, obs):
+            return torch.zeros(env.num_envs, env.num_actions)
+
+        def reset(self, done):
+            pass
+
+    cfg = VisualReorientConfig(target_max_angle=0.8, max_episode_steps=5)
+    env = RslVecEnv(registry.make_env("visual-reorient", 4, "three-finger", cfg, seed=3,
+                                      nthread=1))  # fmt: skip
+    try:
+        ep = run_episodes(env, Zero(), 8)
+    finally:
+        env.close()
+    a = ep["first_target_angle"]
+    assert len(a) == 8 and np.all((a >= 0.45 - 1e-4) & (a <= 0.8 + 1e-4))
+    assert len(set(np.round(a, 6))) == 8  # each episode its own target
+    bands = summarise(ep)["first_target_by_angle"]
+    assert [b["episodes"] for b in bands] == [8, 0, 0]
+
+
 def test_gym_make_and_info():
     env = gym.make("dexrl/VisualReorient-v0", hand="three-finger", objects="held-out")
     obs, info = env.reset(seed=0)
@@ -374,6 +401,8 @@ def test_cli_train_eval_plot(tmp_path):
     d = res["all"]["dwell"]  # steps within the tolerance, over the episodes that got there
     assert (math.isnan(d) and res["all"]["reached_any"] == 0) or d >= 1
     assert "at some moment" in (run / "eval" / "trained.md").read_text()
+    assert sum(b["episodes"] for b in res["all"]["first_target_by_angle"]) == 2
+    assert "first target's angle" in (run / "eval" / "trained.md").read_text()
     assert res["objects"]
     assert main(["eval", str(run), *ev, "--policy", "random", "--objects", "held-out"]) == 0
     assert (run / "eval" / "random-held-out.json").is_file()

@@ -27,8 +27,10 @@ import numpy as np
 import torch
 
 from dexrl.eval import play, protocol
+from dexrl.eval import reorient as reorient_eval
 from dexrl.pretrained import eval_task_config, open_target
 from dexrl.runtime import CheckpointError, atomic_write_text
+from dexrl.tasks.rotations import quat_angle
 
 SEEDS = protocol.SEEDS
 EPISODES = 20
@@ -51,15 +53,24 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
     ``reached_any`` (1 where that came within the success tolerance), so that a student which
     gets there but does not say done shows apart from one that never gets there, and
     ``dwell`` (control steps within the tolerance of the first target: a policy that passes
-    through it leaves a student's done head a step or two)."""
+    through it leaves a student's done head a step or two), and ``first_target_angle`` (rad:
+    from the object's orientation at the reset to the first target), for the report by band
+    (:func:`dexrl.eval.reorient.by_first_angle`)."""
     n = env.num_envs
     task = env.task
     quota = protocol.episode_quota(n, episodes)
     count = torch.zeros(n, dtype=torch.long)
     first = torch.full((n,), -1, dtype=torch.long)
     keys = ("success", "time_to_success", "targets", "final_angle", "end_reason",
-            "episode_steps", "object_id", "closest_angle", "reached_any", "dwell")  # fmt: skip
+            "episode_steps", "object_id", "closest_angle", "reached_any", "dwell",
+            "first_target_angle")  # fmt: skip
     tol = float(task.cfg.success_tolerance)
+    o = task.obj_qadr
+
+    def first_angle():  # from each world's object to its target, read just after a reset
+        return quat_angle(env.sim.qpos[:, o + 3 : o + 7].float(), task.target_quat.float())
+
+    start = first_angle()
     closest = torch.full((n,), math.inf)
     dwell = torch.zeros(n)
     out: dict[str, list] = {k: [] for k in keys}
@@ -91,6 +102,8 @@ def run_episodes(env, actor, episodes: int) -> dict[str, np.ndarray]:
             out["closest_angle"].append(closest[ended].double())
             out["reached_any"].append(((closest[ended] < tol) | (t >= 0)).double())
             out["dwell"].append(dwell[ended].double())
+            out["first_target_angle"].append(start[ended].double())
+            start[ended] = first_angle()[ended]  # the next episodes', drawn at their resets
             count[ended] += 1
         first[done] = -1
         closest[done] = math.inf
@@ -122,6 +135,13 @@ def summarise(ep: dict[str, np.ndarray]) -> dict:
         "dwell": float(np.mean(ep["dwell"][ep["reached_any"] > 0]))
         if (ep["reached_any"] > 0).any()
         else float("nan"),
+        # the share of first targets reached, per band of their angle from the start
+        "first_target_by_angle": reorient_eval.by_first_angle(
+            {
+                "first_target_angle": ep.get("first_target_angle"),
+                "consecutive_successes": ep["success"],
+            }
+        ),
     }
 
 
@@ -163,6 +183,11 @@ def markdown_table(result: dict, title: str = "") -> str:
                   f"done or not (all seeds): {a['reached_any']:.2f} of the episodes; closest "
                   f"approach {a['closest_angle']:.2f} rad on average; those episodes spent "
                   f"{a.get('dwell', math.nan):.1f} control steps within it."]  # fmt: skip
+    if a.get("first_target_by_angle"):
+        cells = [f"{b['lo']:.2f}–{b['hi']:.2f} rad: {b['reached']:.2f} of {b['episodes']}"
+                 for b in a["first_target_by_angle"]]  # fmt: skip
+        lines += ["", "Success by the first target's angle from the start (all seeds): "
+                  + "; ".join(cells) + "."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
