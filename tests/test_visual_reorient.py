@@ -403,7 +403,11 @@ def test_cli_train_eval_plot(tmp_path):
     assert "at some moment" in (run / "eval" / "trained.md").read_text()
     assert sum(b["episodes"] for b in res["all"]["first_target_by_angle"]) == 2
     assert "first target's angle" in (run / "eval" / "trained.md").read_text()
-    assert res["objects"]
+    assert res["split"] == "train"
+    per = res["objects"]  # per object, pooled over the seeds
+    assert isinstance(per, dict) and sum(r["episodes"] for r in per.values()) == 2
+    assert set(per) <= {s.name for s in objects_mod.objects("train")}
+    assert "Per object" in (run / "eval" / "trained.md").read_text()
     assert main(["eval", str(run), *ev, "--policy", "random", "--objects", "held-out"]) == 0
     assert (run / "eval" / "random-held-out.json").is_file()
     assert len(res["episodes"]["final_angle"]) == 2 and len(res["episodes"]["object"]) == 2

@@ -188,6 +188,14 @@ def markdown_table(result: dict, title: str = "") -> str:
                  for b in a["first_target_by_angle"]]  # fmt: skip
         lines += ["", "Success by the first target's angle from the start (all seeds): "
                   + "; ".join(cells) + "."]  # fmt: skip
+    if result.get("objects"):
+        lines += ["", "Per object (all seeds):", "",
+                  "| object | episodes | success | within the tolerance at some moment | "
+                  "closest approach (rad) | drops / 100 |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for name, r in sorted(result["objects"].items()):
+            lines.append(f"| {name} | {r['episodes']} | {r['success']:.2f} | "
+                         f"{r.get('reached_any', math.nan):.2f} | "
+                         f"{r.get('closest_angle', math.nan):.2f} | {r['drops_per_100']:.1f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -220,7 +228,9 @@ def evaluate_run(target: str, policy: str = "trained", seeds=SEEDS, episodes: in
     )
     title = (f"visual-reorient, {run.hand}, {task_cfg.scene.setting}, {split} objects, "
              f"{policy} policy")  # fmt: skip
-    result.update(policy=policy, hand=run.hand, objects=split, target=str(target),
+    # "split", not "objects": that key holds the per-object rows (an earlier version wrote
+    # the split's name over them)
+    result.update(policy=policy, hand=run.hand, split=split, target=str(target),
                   setting=task_cfg.scene.setting)  # fmt: skip
     name = policy if objects is None else f"{policy}-{split}"
     if max_angle is not None:
