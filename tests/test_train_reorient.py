@@ -371,6 +371,68 @@ def test_torchrun_two_processes(tmp_path):
     assert sorted(p.name for p in (root / "reorient").iterdir()) == ["d"]
 
 
+def test_fork_widens_the_networks_without_changing_the_policy(run, tmp_path, capsys):
+    """--fork --set actor_hidden_dims / critic_hidden_dims wider: the fork's networks compute
+    what the source's did (actions and values), its Adam moments are carried, and it trains;
+    narrower or deeper layers and a recurrent change are refused before any folder exists."""
+    from dexrl.learners import rsl_ppo
+    from dexrl.runs.lifecycle import Run, fork
+
+    sets = ["actor_hidden_dims=(24,)", "critic_hidden_dims=(20,)"]
+    wide = fork(run, "reorient", tmp_path, "wide", sets)
+    ck, src_ck = wide.load_checkpoint(), Run.open(run).load_checkpoint()
+    assert ck["actor_state_dict"]["mlp.0.weight"].shape[0] == 24
+    assert ck["critic_state_dict"]["mlp.0.weight"].shape[0] == 20
+    new_rows = ck["actor_state_dict"]["mlp.0.weight"][16:]
+    assert new_rows.abs().sum() > 0  # new units draw incoming weights
+    moments = [s["exp_avg"] for s in ck["optimizer_state_dict"]["state"].values()]
+    src_moments = [s["exp_avg"] for s in src_ck["optimizer_state_dict"]["state"].values()]
+    assert any(m.shape != o.shape for m, o in zip(moments, src_moments, strict=True))
+    env = rsl_ppo.make_env(Run.open(run), 3, seed=4, threads=1)
+    try:
+        obs = env.get_observations()
+        acts = []
+        for r in (Run.open(run), wide):
+            actor = rsl_ppo.load_actor(r, env)
+            actor.reset(None)
+            with torch.inference_mode():
+                acts.append(actor(obs))
+        torch.testing.assert_close(acts[0], acts[1])
+    finally:
+        env.close()
+    args = ["train", "reorient", "--resume", str(wide.dir), "--iterations", "1", "--quiet",
+            "--threads", "1"]  # fmt: skip
+    assert main(args) == 0
+    capsys.readouterr()
+    base = ["train", "reorient", "--fork", str(run), "--run-dir", str(tmp_path), "--name", "bad",
+            "--iterations", "1", "--quiet"]  # fmt: skip
+    for bad, msg in (("actor_hidden_dims=(8,)", "none narrower"),
+                     ("critic_hidden_dims=(16,16)", "as many layers"),
+                     ("rnn_hidden_dim=16", "rnn_hidden_dim")):  # fmt: skip
+        assert main([*base, "--set", bad]) == 2
+        assert msg in capsys.readouterr().err
+        assert not (tmp_path / "reorient" / "bad").exists()
+
+
+def test_widening_preserves_the_critic_too():
+    import torch.nn as nn
+
+    from dexrl.learners import widen
+
+    torch.manual_seed(0)
+    mlp = nn.Sequential(nn.Linear(5, 8), nn.ELU(), nn.Linear(8, 6), nn.ELU(), nn.Linear(6, 2))
+    state = {f"mlp.{k}": v for k, v in mlp.state_dict().items()}
+    wide = widen.widen(state, (12, 9), torch.Generator().manual_seed(1))
+    assert widen.hidden_dims(wide) == (12, 9)
+    big = nn.Sequential(nn.Linear(5, 12), nn.ELU(), nn.Linear(12, 9), nn.ELU(), nn.Linear(9, 2))
+    big.load_state_dict({k[len("mlp.") :]: v for k, v in wide.items()})
+    x = torch.randn(7, 5)
+    torch.testing.assert_close(big(x), mlp(x))
+    # and the widened units learn: a gradient reaches their outgoing weights at once
+    big(x).sum().backward()
+    assert big[2].weight.grad[:, 8:].abs().sum() > 0
+
+
 def test_fork_continues_a_run_under_changed_settings(run, tmp_path, capsys):
     """--fork: a new run from the source's latest checkpoint and curve, its config changed by
     --set and recorded; the source is untouched; shape changes and bad forks are refused."""

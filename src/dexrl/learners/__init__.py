@@ -4,8 +4,10 @@ A learner module provides ``Config`` (a frozen dataclass), ``PRESETS`` (named co
 ``paper``), optionally ``add_train_args(parser)`` (extra ``dexrl train`` options), ``train(run,
 args) -> int`` (the loop: rollouts, updates, logging, checkpoints, resume), ``load_actor(run,
 env, checkpoint=None)`` (a deterministic actor for evaluation; ``run`` is a
-:class:`dexrl.runs.lifecycle.Run`, also for shipped policies) and ``export_main(run, out_dir,
-argv)`` for ``dexrl export``. See docs/architecture.md.
+:class:`dexrl.runs.lifecycle.Run`, also for shipped policies), ``export_main(run, out_dir,
+argv)`` for ``dexrl export``, and optionally ``fork_checkpoint(ck, before, after, seed)`` (a
+checkpoint carried over a fork's change of the networks, or a ValueError). See
+docs/architecture.md.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ import contextlib
 import io
 from dataclasses import dataclass
 
+import torch
 from rsl_rl.algorithms import PPO
 
 
@@ -218,6 +219,52 @@ def algorithm(env, cfg: Config, device="cpu", multi_gpu=None):
         alg, LOAD_ALL, synced=alg.actor, banner="training PPO", reward_scale=cfg.reward_scale,
         figures=lambda: {"action_std": float(alg.get_policy().output_std.detach().mean())},
     )  # fmt: skip
+
+
+SHAPED = (
+    "rnn_type",
+    "rnn_hidden_dim",
+    "rnn_num_layers",
+    "critic_rnn",
+    "activation",
+    "obs_normalization",
+)
+"""Settings that change a model's layers in ways :func:`fork_checkpoint` cannot carry."""
+
+
+def fork_checkpoint(ck: dict, before: Config, after: Config, seed: int = 0) -> dict:
+    """A fork's checkpoint under the learner config ``after`` (the source's: ``before``).
+
+    Unchanged unless a hidden width changed: then the actor's or critic's MLP is widened
+    without changing what it computes (:mod:`dexrl.learners.widen`), and Adam's moments with
+    it, so the fork goes on from the trained policy with more units. Narrower or fewer layers,
+    or another recurrent layer or activation, are refused: the trained weights would not fit."""
+    from dexrl.learners import widen
+
+    changed = [k for k in SHAPED if getattr(before, k) != getattr(after, k)]
+    wider = {m: tuple(getattr(after, f"{m}_hidden_dims")) for m in ("actor", "critic")
+             if tuple(getattr(before, f"{m}_hidden_dims"))
+             != tuple(getattr(after, f"{m}_hidden_dims"))}  # fmt: skip
+    if changed:
+        raise ValueError(f"--set {', '.join(changed)} changes the networks' layers: the "
+                         f"checkpoint's weights would not fit; start a new run instead")  # fmt: skip
+    if not wider:
+        return ck
+    gen = torch.Generator().manual_seed(int(seed) + int(ck.get("iteration", 0)))
+    out = dict(ck)
+    for m, dims in wider.items():
+        try:
+            out[f"{m}_state_dict"] = widen.widen(ck[f"{m}_state_dict"], dims, gen)
+        except ValueError as e:
+            raise ValueError(f"--set {m}_hidden_dims: {e}") from None
+
+    def params(c):  # the optimiser's order: the actor's parameters, then the critic's
+        return [sd[k] for sd in (c["actor_state_dict"], c["critic_state_dict"])
+                for k in sd if "obs_normalizer." not in k]  # fmt: skip
+
+    out["optimizer_state_dict"] = widen.carry_optimizer(ck["optimizer_state_dict"], params(ck),
+                                                        params(out))  # fmt: skip
+    return out
 
 
 def load_actor(run, env, checkpoint: str | None = None):

@@ -340,9 +340,12 @@ def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: st
     learner, preset, backend, device and seed, and ``forked_from`` (the source, its iteration
     and env steps, the changes). Training then resumes it as any run. Only
     ``checkpoints/latest.pt`` and ``metrics.csv`` are copied: a learner's side files (RLPD's
-    replay buffers) start empty, as they do when a run is resumed from a copy without them. A
-    change that alters the observation or action shapes, an unknown key, a source of another
-    task or learner, or a source without a checkpoint is refused before the folder exists.
+    replay buffers) start empty, as they do when a run is resumed from a copy without them.
+    A learner module's ``fork_checkpoint(ck, before, after, seed)``, where it has one, carries
+    the checkpoint over a change of its networks (rsl-ppo: wider hidden layers) and refuses
+    what it cannot carry. A change that alters the observation or action shapes, an unknown
+    key, a source of another task or learner, or a source without a checkpoint is refused
+    before the folder exists.
     Written here because rsl_rl and SB3 load weights into a runner, not into a new run folder
     with its own config and curve."""
     src = _open_source(source, task, learner)
@@ -362,6 +365,10 @@ def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: st
             raise ValueError(f"--set {' '.join(sets)} changes the shape of {diff} (before, after): "
                              f"the checkpoint's networks would not fit; start a new run instead")  # fmt: skip
     ck = src.load_checkpoint()
+    # a learner may carry its weights over a change of its networks' shape (rsl-ppo: wider
+    # hidden layers); it refuses what it cannot carry, before the folder exists
+    carry = getattr(learner_module(task, src.learner), "fork_checkpoint", None)
+    forked = carry(ck, src.cfg.learner, cfg.learner, seed=src.seed) if carry else ck
     origin = {"run": str(source), "iteration": int(ck.get("iteration", 0)),
               "env_steps": int(ck.get("env_steps", 0)), "sets": list(sets)}  # fmt: skip
     meta = src.meta
@@ -371,7 +378,10 @@ def fork(source: str | os.PathLike, task: str, root: str | os.PathLike, name: st
                      learner=src.learner, meta_extra={"forked_from": origin})  # fmt: skip
     if write:
         run.checkpoint_path().parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ck_path, run.checkpoint_path())
+        if forked is ck:
+            shutil.copy2(ck_path, run.checkpoint_path())
+        else:
+            run.save_checkpoint(forked)
         if (src.dir / common.METRICS).is_file():
             shutil.copy2(src.dir / common.METRICS, run.dir / common.METRICS)
     return run
