@@ -159,6 +159,12 @@ def by_first_angle(ep: dict) -> list[dict]:
     return rows
 
 
+def band_cells(bands: list[dict]) -> str:
+    """:func:`by_first_angle`'s rows as the reports print them ("lo–hi rad: share of n; …")."""
+    return "; ".join(f"{b['lo']:.2f}–{b['hi']:.2f} rad: {b['reached']:.2f} of {b['episodes']}"
+                     for b in bands)  # fmt: skip
+
+
 def summarise(ep: dict) -> dict:
     """Per-episode arrays → the protocol's averages and counts."""
     r = ep["end_reason"]
@@ -237,10 +243,8 @@ def markdown_table(result: dict, title: str = "") -> str:
         lines.append(f"Per 100 episodes (mean over seeds): {a['drops_per_100']:.1f} drops, "
                         f"{a['timeouts_per_100']:.1f} timeouts.")  # fmt: skip
     if a.get("first_target_by_angle"):
-        cells = [f"{b['lo']:.2f}–{b['hi']:.2f} rad: {b['reached']:.2f} of {b['episodes']}"
-                 for b in a["first_target_by_angle"]]  # fmt: skip
         lines.append("First target reached, by its angle from the start (all seeds): "
-                     + "; ".join(cells) + ".")  # fmt: skip
+                     + band_cells(a["first_target_by_angle"]) + ".")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

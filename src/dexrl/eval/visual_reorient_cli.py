@@ -184,10 +184,8 @@ def markdown_table(result: dict, title: str = "") -> str:
                   f"approach {a['closest_angle']:.2f} rad on average; those episodes spent "
                   f"{a.get('dwell', math.nan):.1f} control steps within it."]  # fmt: skip
     if a.get("first_target_by_angle"):
-        cells = [f"{b['lo']:.2f}–{b['hi']:.2f} rad: {b['reached']:.2f} of {b['episodes']}"
-                 for b in a["first_target_by_angle"]]  # fmt: skip
         lines += ["", "Success by the first target's angle from the start (all seeds): "
-                  + "; ".join(cells) + "."]  # fmt: skip
+                  + reorient_eval.band_cells(a["first_target_by_angle"]) + "."]  # fmt: skip
     if result.get("objects"):
         lines += ["", "Per object (all seeds):", "",
                   "| object | episodes | success | within the tolerance at some moment | "
