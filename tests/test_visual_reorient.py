@@ -243,6 +243,25 @@ def test_done_action_ends_the_episode():
     e.close()
 
 
+def test_done_hold_keeps_the_declaring_hand_still():
+    e = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
+                          done_action=True, done_hold=True)  # fmt: skip
+    task = e.task
+    ctrl, target = task.ctrl.clone(), task.target.clone()
+    a = torch.full((2, 10), 0.5)
+    a[:, 9] = torch.tensor([-1.0, 1.0])  # world 1 declares done
+    task.action_to_ctrl(a)
+    assert not torch.allclose(task.ctrl[0], ctrl[0]) and not torch.allclose(
+        task.target[0], target[0]
+    )
+    torch.testing.assert_close(task.ctrl[1], ctrl[1])
+    torch.testing.assert_close(task.target[1], target[1])
+    e.close()
+    with pytest.raises(ValueError, match="done_hold=True needs done_action"):
+        registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
+                          done_hold=True)  # fmt: skip
+
+
 def test_air_setting_withdraws_the_support():
     e = registry.make_env("visual-reorient", 8, "four-finger", seed=0, nthread=1,
                           setting="air", preset_name="cpu")  # fmt: skip

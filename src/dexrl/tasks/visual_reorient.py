@@ -205,6 +205,14 @@ class VisualReorientConfig:
     """One more action: a value > 0 declares the episode done (terminated, FINISHED). Adds the
     observation group ``aux``: tol − orientation error (rad), privileged, the label of a
     student's done head (rsl-distill ``done_label``)."""
+    done_hold: bool = False
+    """With ``done_action``: on the control step the policy declares done, its joint targets
+    are not moved (the hand holds where it is, ``ctrl`` unchanged) while the step that judges
+    the declaration runs, as a real hand stops when its policy says done. Off (the default,
+    as every trial before it): that step also applies the declaring action's joint targets,
+    so an object the policy is still turning moves on before the declaration is judged. The
+    done head's label is the error of the state the policy observed; the students pass
+    through their targets in 2–3 control steps (trial S20), about one step's turn from it."""
     randomization: Randomization = field(default_factory=Randomization)
     scene: VisualSceneConfig = field(default_factory=VisualSceneConfig)
 
@@ -234,6 +242,9 @@ class VisualReorientConfig:
             )
         if self.success_hold_steps < 1:
             raise ValueError(f"success_hold_steps must be >= 1, got {self.success_hold_steps}")
+        if self.done_hold and not self.done_action:
+            raise ValueError("done_hold=True needs done_action=True (it holds the hand on the "
+                             "step the policy declares done)")  # fmt: skip
         if not 0 < self.action_ema <= 1 or self.action_scale <= 0:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
         if self.depth_width < 8 or self.depth_points < 1 or not 0 <= self.depth_dropout < 1:
@@ -645,9 +656,15 @@ class VisualReorientTask(TargetCurriculum):
         if self.cfg.done_action:
             self.declared = a[:, nu] > 0
         step = self.target + self.cfg.action_scale * a[:, :nu]
-        self.target = torch.maximum(torch.minimum(step, self.ctrl_hi), self.ctrl_lo)
+        target = torch.maximum(torch.minimum(step, self.ctrl_hi), self.ctrl_lo)
         alpha = self.cfg.action_ema
-        self.ctrl = alpha * self.target + (1 - alpha) * self.ctrl
+        ctrl = alpha * target + (1 - alpha) * self.ctrl
+        if self.cfg.done_hold:
+            # the declaring step holds the hand: neither its targets nor its ctrl move
+            hold = self.declared[:, None]
+            target = torch.where(hold, self.target, target)
+            ctrl = torch.where(hold, self.ctrl, ctrl)
+        self.target, self.ctrl = target, ctrl
         self.last_action = a
         return self.ctrl
 
