@@ -239,8 +239,8 @@ def grasp_fraction(actuator: str) -> float | None:
 #   ≤ 0.8 rad 1.49 targets per episode after 15.1 M steps, where R3 had 1.28 after 19.6 M;
 #   level on the protocol, 0.073 against 0.070);
 # - with rsl-ppo, :data:`LEARNER_PRESETS`' changes to its ``cpu`` preset.
-# Together they are trial R15's recipe, the shipped policy's (0.197 on the protocol at 35.7 M
-# steps; random 0.020).
+# Together they are trial R15's recipe, the shipped policy's first 38.3 M steps (then forked
+# with ``entropy_coef=0.005``, trial R22: 0.303 on the protocol at 48.7 M steps; random 0.020).
 PRESETS: dict[str, ReorientConfig] = {
     "paper": ReorientConfig(),
     "cpu": ReorientConfig(
