@@ -211,8 +211,9 @@ class VisualReorientConfig:
     the declaration runs, as a real hand stops when its policy says done. Off (the default,
     as every trial before it): that step also applies the declaring action's joint targets,
     so an object the policy is still turning moves on before the declaration is judged. The
-    done head's label is the error of the state the policy observed; the students pass
-    through their targets in 2–3 control steps (trial S20), about one step's turn from it."""
+    done head's label is the error of the state the policy observed, and the students pass
+    through their targets in 2–3 control steps (trial S20), so that one more step's turn can
+    carry the object out of the tolerance. Measured gain: 0 to +0.02 (trial S14-hold)."""
     randomization: Randomization = field(default_factory=Randomization)
     scene: VisualSceneConfig = field(default_factory=VisualSceneConfig)
 
