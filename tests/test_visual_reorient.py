@@ -705,7 +705,35 @@ def test_student_pose_head_adds_its_loss_to_behaviour_cloning(tmp_path):
         rsl_distill.Config(pose_weight=1.0)
 
 
-@pytest.mark.parametrize("icp,rule", [(0, "learned"), (2, "learned"), (2, "estimate")])
+def test_done_rule_and_slower_approach_act_on_the_estimate():
+    """The rule's done action is ±1 by the estimate; the approach scales the clipped joint
+    actions of the worlds whose estimate is within approach_angle, and no others; bad
+    settings are refused by name before a run starts."""
+    from dexrl.learners import rsl_distill
+    from dexrl.learners.point_student import apply_done_rule
+
+    def rot_z(a):
+        c, s = math.cos(a), math.sin(a)
+        return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    rel = torch.stack([rot_z(0.1), rot_z(0.5), rot_z(2.0)])
+    out = torch.tensor([[3.0, -0.5, -1.0], [0.4, -2.0, 1.0], [3.0, 0.2, 1.0]])
+    got = apply_done_rule(out, rel, "estimate", 0.3, approach_angle=0.6, approach_scale=0.5)
+    want = torch.tensor([[0.5, -0.25, 1.0], [0.2, -0.5, -1.0], [3.0, 0.2, -1.0]])
+    torch.testing.assert_close(got, want)
+    # "learned" keeps the head's done entry; without approach_angle the joints are untouched
+    got = apply_done_rule(out, rel, "learned", 0.3, approach_angle=0.6, approach_scale=0.5)
+    torch.testing.assert_close(got[:, -1], out[:, -1])
+    torch.testing.assert_close(apply_done_rule(out, rel, "learned", 0.3), out)
+    with pytest.raises(ValueError, match="approach_scale"):
+        rsl_distill.Config(approach_angle=0.5, approach_scale=0.0)
+    with pytest.raises(ValueError, match="approach_angle=0.5 needs a point student"):
+        rsl_distill.Config(approach_angle=0.5, approach_scale=0.5)
+
+
+@pytest.mark.parametrize(
+    "icp,rule", [(0, "learned"), (2, "learned"), (2, "estimate"), (2, "approach")]
+)
 def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, capsys, icp,
                                                                     rule):  # fmt: skip
     """A student with centred, per-source pooling and the principal-axes goal estimate (the
@@ -714,13 +742,16 @@ def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, ca
     reset(); ONNX, which has no eigendecomposition, is refused with the reason and no file.
     The traced ICP slices the object's and the goal's points where the env puts them, not
     where the trace's zero input would. With ``done_rule=estimate`` the done action is ±1 by
-    the encoder's own rotation estimate, in PyTorch and in the export alike."""
+    the encoder's own rotation estimate, in PyTorch and in the export alike, and with the
+    slower approach ("approach") the export scales the same joint actions."""
     from dexrl.cli import main
     from dexrl.learners import rsl_distill, rsl_ppo
     from dexrl.learners.point_student import rotation_angle
     from dexrl.runs.lifecycle import Run
 
-    done = ("done_action=true", "done_label=true", f"done_rule={rule}", "done_angle=1.5")
+    done = ("done_action=true", "done_label=true", "done_rule=estimate", "done_angle=1.5")
+    if rule == "approach":
+        done += ("approach_angle=3.1", "approach_scale=0.5")
     _, sdir = _tiny_point_student(tmp_path, 1, "point_pooling=per-source",
                                   "point_centre_sources=true", "point_goal_rotation=true",
                                   f"point_goal_icp={icp}",
@@ -742,9 +773,11 @@ def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, ca
             ref = model(obs)
             got = jit(torch.cat([obs[g] for g in model.obs_groups], -1))
         torch.testing.assert_close(got, ref)
-        if rule == "estimate":
+        if rule != "learned":
             close = rotation_angle(model.encoder.last_goal_rotation) < 1.5
             torch.testing.assert_close(ref[:, -1], torch.where(close, 1.0, -1.0))
+        if rule == "approach":  # every estimate is below 3.1 rad: every joint action is slowed
+            assert ref[:, :-1].abs().max() <= 0.5
         obs, *_ = env.step(ref)
     # the same input twice: the kept state changes the second action; reset() clears it
     x = torch.cat([obs[g] for g in model.obs_groups], -1)

@@ -290,15 +290,36 @@ def rotation_angle(r: torch.Tensor) -> torch.Tensor:
     return torch.acos(((tr - 1.0) / 2.0).clamp(-1.0, 1.0))
 
 
-def apply_done_rule(out: torch.Tensor, rel: torch.Tensor, rule: str, angle: float):
+def apply_done_rule(
+    out: torch.Tensor,
+    rel: torch.Tensor,
+    rule: str,
+    angle: float,
+    approach_angle: float = 0.0,
+    approach_scale: float = 1.0,
+) -> torch.Tensor:
     """``out`` [N, A] with its last entry (the done action) replaced by ±1 under ``rule``
-    (:data:`DONE_RULES`), from the point network's rotation estimate ``rel`` [N, 3, 3].
+    (:data:`DONE_RULES`; "learned" leaves it), from the point network's rotation estimate
+    ``rel`` [N, 3, 3]; with ``approach_angle`` > 0, the joint entries of the worlds whose
+    estimate is below it are clipped to [−1, 1] and scaled by ``approach_scale``.
 
     A labelled departure from the paper, whose student says done by its learned head alone:
     the students here reach their target at some moment about twice as often as they say done
     there (trial S14), and the classical estimate they already compute is within 0.2 rad of
-    the true rotation in 96 % of held-out frames (the probe, docs/tasks/visual-dexterity.md)."""
-    close = rotation_angle(rel) < angle
+    the true rotation in 96 % of held-out frames (the probe, docs/tasks/visual-dexterity.md).
+    The slower approach is the classical controller's too: the students pass through the
+    tolerance in about 2 control steps (their teacher is given a new target the step it gets
+    there, so it never learned to stop), and a slower hand near the goal gives the rule more
+    frames in which to see it."""
+    est = rotation_angle(rel)
+    if approach_angle > 0:  # clipped first, as the env clips: a scaled 3 would still act as 1
+        joints = out[..., :-1]
+        slow = torch.where((est < approach_angle)[..., None],
+                           joints.clamp(-1.0, 1.0) * approach_scale, joints)  # fmt: skip
+        out = torch.cat((slow, out[..., -1:]), -1)
+    if rule == "learned":
+        return out
+    close = est < angle
     if rule == "both":
         close = close & (out[..., -1] > 0)
     done = torch.where(close, 1.0, -1.0).to(out.dtype)
@@ -314,7 +335,8 @@ class PointRNNModel(RNNModel):
                  num_sources=3, point_features=(64, 128, 256),
                  point_normalization=True, point_pooling="max", point_centre_sources=False,
                  point_goal_rotation=False, point_goal_icp=0,
-                 pose_label_group="", done_rule="learned", done_angle=0.3) -> None:  # fmt: skip
+                 pose_label_group="", done_rule="learned", done_angle=0.3,
+                 approach_angle=0.0, approach_scale=1.0) -> None:  # fmt: skip
         self._point_cfg = (int(point_dim), int(num_sources), tuple(point_features),
                            bool(point_normalization), str(point_pooling),
                            bool(point_centre_sources), bool(point_goal_rotation),
@@ -325,7 +347,16 @@ class PointRNNModel(RNNModel):
         if done_rule != "learned" and not point_goal_rotation:
             raise ValueError(f"done_rule={done_rule!r} reads the point network's estimate of "
                              f"the rotation against the goal: it needs point_goal_rotation")  # fmt: skip
+        if approach_angle < 0 or not 0 < approach_scale <= 1:
+            raise ValueError(f"approach_angle must be >= 0 (0: off) and approach_scale in "
+                             f"(0, 1], got {approach_angle} and {approach_scale}")  # fmt: skip
+        if approach_angle > 0 and not point_goal_rotation:
+            raise ValueError(
+                "approach_angle > 0 reads the point network's estimate of the "
+                "rotation against the goal: it needs point_goal_rotation"
+            )
         self.done_rule, self.done_angle = str(done_rule), float(done_angle)
+        self.approach_angle, self.approach_scale = float(approach_angle), float(approach_scale)
         self._pose_io: tuple[torch.Tensor, torch.Tensor] | None = None
         self._proprio_normalization = obs_normalization
         # the parent normalises the whole latent: here only the proprioception is normalised
@@ -394,12 +425,19 @@ class PointRNNModel(RNNModel):
 
     def forward(self, obs, masks=None, hidden_state=None, stochastic_output=False):
         out = super().forward(obs, masks, hidden_state, stochastic_output)
-        if self.done_rule != "learned" and not torch.is_grad_enabled():
-            # acting (rollouts, evaluation): the rule decides the done action; the training
-            # pass keeps the learned output, so that the done head still learns its label
-            out = apply_done_rule(out, self.encoder.last_goal_rotation, self.done_rule,
-                                  self.done_angle)  # fmt: skip
+        if self._acts_by_rule() and not torch.is_grad_enabled():
+            # acting (rollouts, evaluation): the rule decides the done action (and slows the
+            # approach); the training pass keeps the learned output, so that the done head
+            # still learns its label and the joints the teacher's actions
+            out = self._apply_rule(out)
         return out
+
+    def _acts_by_rule(self) -> bool:
+        return self.done_rule != "learned" or self.approach_angle > 0
+
+    def _apply_rule(self, out: torch.Tensor) -> torch.Tensor:
+        return apply_done_rule(out, self.encoder.last_goal_rotation, self.done_rule,
+                               self.done_angle, self.approach_angle, self.approach_scale)  # fmt: skip
 
     def update_normalization(self, obs) -> None:
         self.encoder.update_normalization(obs[self.obs_groups[0]])
@@ -469,9 +507,8 @@ class _PointStep(nn.Module):
 
     def _act(self, y: torch.Tensor) -> torch.Tensor:
         out = self.deterministic_output(self.model.mlp(y.squeeze(0)))
-        m = self.model
-        if m.done_rule != "learned":
-            out = apply_done_rule(out, m.encoder.last_goal_rotation, m.done_rule, m.done_angle)
+        if self.model._acts_by_rule():
+            out = self.model._apply_rule(out)
         return out
 
     def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:

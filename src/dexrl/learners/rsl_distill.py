@@ -101,6 +101,14 @@ class Config:
     done_angle: float = 0.3
     """rad: the estimate's angle below which "estimate" and "both" say done (below the
     success tolerance, 0.4, by the estimate's typical error)."""
+    approach_angle: float = 0.0
+    """rad: when the student acts, its joint actions are clipped to [−1, 1] and scaled by
+    ``approach_scale`` while its point network's rotation estimate against the goal is below
+    this angle (0: off), so that it slows near the goal and its done rule has more frames to
+    see it there (``done_label`` point students with ``point_goal_rotation``). A labelled
+    departure, as ``done_rule``."""
+    approach_scale: float = 1.0
+    """The factor on the joint actions within ``approach_angle``, in (0, 1]."""
     rnn_type: str = "lstm"
     """Recurrent layer of the student: "lstm" or "gru" ("none": a plain MLP student)."""
     rnn_hidden_dim: int = 1024
@@ -176,6 +184,14 @@ class Config:
                              f"point_goal_rotation=true and done_label=true")  # fmt: skip
         if not 0 < self.done_angle < math.pi:
             raise ValueError(f"done_angle must be in (0, π) rad, got {self.done_angle}")
+        if not (0 <= self.approach_angle < math.pi and 0 < self.approach_scale <= 1):
+            raise ValueError(f"approach_angle must be in [0, π) rad (0: off) and "
+                             f"approach_scale in (0, 1], got {self.approach_angle} and "
+                             f"{self.approach_scale}")  # fmt: skip
+        if self.approach_angle > 0 and not (self.point_group and self.point_goal_rotation
+                                            and self.done_label):  # fmt: skip
+            raise ValueError(f"approach_angle={self.approach_angle} needs a point student with "
+                             f"point_goal_rotation=true and done_label=true")  # fmt: skip
         if self.done_label_clip < 0 or (self.done_label_clip > 0 and not self.done_label):
             raise ValueError(f"done_label_clip must be >= 0 (0: unclipped), and > 0 only with "
                              f"done_label=true (got {self.done_label_clip}, done_label="
@@ -216,6 +232,8 @@ def student_cfg(cfg: Config) -> dict:
                      point_goal_icp=cfg.point_goal_icp)  # fmt: skip
         if cfg.done_rule != "learned":
             model.update(done_rule=cfg.done_rule, done_angle=cfg.done_angle)
+        if cfg.approach_angle > 0:
+            model.update(approach_angle=cfg.approach_angle, approach_scale=cfg.approach_scale)
         if cfg.pose_weight > 0:
             model["pose_label_group"] = cfg.pose_label_group
     if cfg.action_noise_std > 0:
