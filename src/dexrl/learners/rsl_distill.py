@@ -106,7 +106,9 @@ class Config:
     ``approach_scale`` while its point network's rotation estimate against the goal is below
     this angle (0: off), so that it slows near the goal and its done rule has more frames to
     see it there (``done_label`` point students with ``point_goal_rotation``). A labelled
-    departure, as ``done_rule``."""
+    departure, as ``done_rule``. Measured negative (trial S24-rules: on S24's train objects
+    0.29 and 0.22 against 0.30 without it; the slower hand reached the tolerance less often);
+    kept as an option, off by default."""
     approach_scale: float = 1.0
     """The factor on the joint actions within ``approach_angle``, in (0, 1]."""
     rnn_type: str = "lstm"
