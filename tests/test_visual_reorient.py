@@ -1,6 +1,7 @@
 """Visual Dexterity's task: the D'Claw-like hands, the per-world objects and randomisation, the
 reward terms c1…c7, the ends, and the CLI end to end (docs/tasks/visual-dexterity.md)."""
 
+import copy
 import json
 import math
 from dataclasses import replace
@@ -768,16 +769,21 @@ def test_point_student_exports_to_torchscript_and_says_why_not_onnx(tmp_path, ca
     model = rsl_distill.load_actor(run, env)
     jit = torch.jit.load(str(out / "policy.pt"))
     obs = env.get_observations()
+    if rule == "approach":  # the same student without the slower approach, in lockstep
+        fast = copy.deepcopy(model)
+        fast.approach_angle = 0.0
     for _ in range(4):
         with torch.inference_mode():
             ref = model(obs)
             got = jit(torch.cat([obs[g] for g in model.obs_groups], -1))
+            unslowed = fast(obs) if rule == "approach" else None
         torch.testing.assert_close(got, ref)
         if rule != "learned":
             close = rotation_angle(model.encoder.last_goal_rotation) < 1.5
             torch.testing.assert_close(ref[:, -1], torch.where(close, 1.0, -1.0))
         if rule == "approach":  # every estimate is below 3.1 rad: every joint action is slowed
-            assert ref[:, :-1].abs().max() <= 0.5
+            torch.testing.assert_close(ref[:, :-1], unslowed[:, :-1].clamp(-1.0, 1.0) * 0.5)
+            torch.testing.assert_close(ref[:, -1], unslowed[:, -1])
         obs, *_ = env.step(ref)
     # the same input twice: the kept state changes the second action; reset() clears it
     x = torch.cat([obs[g] for g in model.obs_groups], -1)

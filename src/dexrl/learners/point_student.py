@@ -344,17 +344,10 @@ class PointRNNModel(RNNModel):
         self.pose_label_group = str(pose_label_group)
         if done_rule not in DONE_RULES:
             raise ValueError(f"done_rule must be one of {DONE_RULES}, got {done_rule!r}")
-        if done_rule != "learned" and not point_goal_rotation:
-            raise ValueError(f"done_rule={done_rule!r} reads the point network's estimate of "
-                             f"the rotation against the goal: it needs point_goal_rotation")  # fmt: skip
-        if approach_angle < 0 or not 0 < approach_scale <= 1:
-            raise ValueError(f"approach_angle must be >= 0 (0: off) and approach_scale in "
-                             f"(0, 1], got {approach_angle} and {approach_scale}")  # fmt: skip
-        if approach_angle > 0 and not point_goal_rotation:
-            raise ValueError(
-                "approach_angle > 0 reads the point network's estimate of the "
-                "rotation against the goal: it needs point_goal_rotation"
-            )
+        if (done_rule != "learned" or approach_angle > 0) and not point_goal_rotation:
+            raise ValueError(f"done_rule={done_rule!r} and approach_angle={approach_angle} "
+                             f"read the point network's estimate of the rotation against the "
+                             f"goal: they need point_goal_rotation")  # fmt: skip
         self.done_rule, self.done_angle = str(done_rule), float(done_angle)
         self.approach_angle, self.approach_scale = float(approach_angle), float(approach_scale)
         self._pose_io: tuple[torch.Tensor, torch.Tensor] | None = None
