@@ -513,7 +513,7 @@ def test_synthetic_object_points_follow_the_world_scale():
     e.close()
 
 
-def test_point_cloud_student_distils_from_a_teacher(tmp_path):
+def test_point_cloud_student_distils_from_a_teacher(tmp_path, capsys):
     """Stage 1 end to end on a tiny budget: a state teacher, then a PointNet + GRU student on
     the synthetic clouds by rsl_rl's DAgger, then the student evaluated and resumed."""
     from dexrl.cli import main
@@ -554,6 +554,11 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path):
     bad = [x if x != f"init_student={run}" else f"init_student={tmp_path}/nope" for x in stage2]
     bad[bad.index("--name") + 1] = "bad"
     assert main(bad) == 2 and not (tmp_path / "visual-reorient" / "bad").exists()
+    # a student in another setting than its teacher's: refused, naming both, no folder made
+    air = [*student, "--set", "setting=air"]
+    air[air.index("--name") + 1] = "air"
+    assert main(air) == 2 and not (tmp_path / "visual-reorient" / "air").exists()
+    assert "trained in setting 'table', not 'air'" in capsys.readouterr().err
     a = Run.open(run).load_checkpoint()["student_state_dict"]
     b = Run.open(tmp_path / "visual-reorient" / "stage2").load_checkpoint()["student_state_dict"]
     assert a.keys() == b.keys() and not all(torch.equal(a[k], b[k]) for k in a)

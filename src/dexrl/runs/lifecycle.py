@@ -292,11 +292,11 @@ def open_or_create(task: str, args: argparse.Namespace) -> Run:
         env = registry.make_env(task, 1, hand, cfg.task, nthread=1)
         try:
             if check is not None:  # e.g. a distillation teacher that fits this task and hand
-                check(cfg.learner, task, hand, env=env)
+                check(cfg.learner, task, hand, env=env, task_cfg=cfg.task)
         finally:
             env.close()
     elif check is not None:  # a non-batch task's configs check themselves when built
-        check(cfg.learner, task, hand, env=None)
+        check(cfg.learner, task, hand, env=None, task_cfg=cfg.task)
     if world > 1 and args.name is None:
         raise ValueError("under torchrun, name the run (--name) so that every rank agrees on it")
     run = Run.create(args.run_dir, task, args.name, cfg, hand=hand, seed=args.seed,
