@@ -268,13 +268,17 @@ def test_the_shipped_rotate_z_policy_turns_the_cube():
     assert turned["trained"] > 0.3 and turned["trained"] > 3 * max(turned["random"], 0.05)
 
 
-def test_the_shipped_visual_student_acts_on_held_out_objects():
-    """pretrained:visual-dexterity/three-finger-table, a point-cloud student (rsl-distill),
-    loads without its teacher and acts in the held-out-object env it was not trained on."""
+@pytest.mark.parametrize("hand, setting", [("three-finger", "table"), ("four-finger", "air")])
+def test_the_shipped_visual_student_acts_on_held_out_objects(hand, setting):
+    """pretrained:visual-dexterity/<hand>-<setting>, a point-cloud student (rsl-distill),
+    loads without its teacher and acts in the held-out-object env it was not trained on; its
+    teacher ships beside it, trained in the same setting."""
     import numpy as np
 
-    policy = pretrained.load("visual-dexterity/three-finger-table")
-    assert policy.learner == "rsl-distill" and policy.hand == "three-finger"
+    name = f"visual-dexterity/{hand}-{setting}"
+    policy = pretrained.load(name)
+    assert policy.learner == "rsl-distill" and policy.hand == hand
+    assert policy.run.cfg.task.scene.setting == setting
     assert policy.obs_groups == ["points", "student"]
     env = policy.make_env(objects="held-out")
     try:
@@ -295,5 +299,6 @@ def test_the_shipped_visual_student_acts_on_held_out_objects():
     pts = moved["points"].reshape(-1, 4)
     pts[pts[:, 3].round() == 1, :3] += 0.02
     assert not np.allclose(policy.act(obs), (policy.reset(), policy.act(moved))[1])
-    teacher = pretrained.load("visual-dexterity/three-finger-table-teacher")
+    teacher = pretrained.load(f"{name}-teacher")
     assert teacher.learner == "rsl-ppo" and teacher.obs_groups == ["policy"]
+    assert teacher.hand == hand and teacher.run.cfg.task.scene.setting == setting
