@@ -448,9 +448,8 @@ def train(run, args) -> int:
     from dexrl.learners import rsl_loop
 
     cfg: Config = run.cfg.learner
-    teacher = check_config(
-        cfg, run.task, run.hand, task_cfg=run.cfg.task
-    )  # also checked before the folder exists
+    # also checked before the folder exists
+    teacher = check_config(cfg, run.task, run.hand, task_cfg=run.cfg.task)
 
     def build(env, device, multi_gpu):
         alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
