@@ -558,7 +558,7 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path, capsys):
     air = [*student, "--set", "setting=air"]
     air[air.index("--name") + 1] = "air"
     assert main(air) == 2 and not (tmp_path / "visual-reorient" / "air").exists()
-    assert "trained in setting 'table', not 'air'" in capsys.readouterr().err
+    assert "is a run of setting 'table', not 'air'" in capsys.readouterr().err
     a = Run.open(run).load_checkpoint()["student_state_dict"]
     b = Run.open(tmp_path / "visual-reorient" / "stage2").load_checkpoint()["student_state_dict"]
     assert a.keys() == b.keys() and not all(torch.equal(a[k], b[k]) for k in a)

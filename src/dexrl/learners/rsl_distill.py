@@ -292,11 +292,12 @@ def make_distill(env, cfg: Config, teacher_cfg, device="cpu", multi_gpu=None) ->
 
 
 # ---------------------------------------------------------------------------------- teacher
-def check_config(cfg: Config, task: str, hand: str, env=None, task_cfg=None):
+def check_config(cfg: Config, task: str, hand: str, task_cfg, env=None):
     """The teacher's :class:`~dexrl.runs.lifecycle.Run`, after checking that ``cfg`` can be
-    trained on ``task``/``hand`` (given the student's ``task_cfg``, in the teacher's
-    ``setting`` too: an air teacher labels nothing useful on a table; given a 1-world ``env``
-    of the task, that the teacher's weights fit it); errors name the teacher's path."""
+    trained on ``task``/``hand`` with the student's ``task_cfg`` (in the teacher's setting too,
+    where the task has one: an air teacher labels nothing useful on a table), and, given a
+    1-world ``env`` of the task, that the teacher's weights fit it; errors name the teacher's
+    path."""
     from dexrl.runs.lifecycle import Run
 
     if not cfg.teacher:
@@ -313,15 +314,15 @@ def check_config(cfg: Config, task: str, hand: str, env=None, task_cfg=None):
         teacher = Run.open(path)
     except CheckpointError as e:
         raise CheckpointError(f"teacher '{path}': {e}") from e
+
+    def setting(c):  # Visual Dexterity's table / air; None for tasks without a scene
+        return getattr(getattr(c, "scene", None), "setting", None)
+
     for what, got, want in (("task", teacher.task, task), ("hand", teacher.hand, hand),
-                            ("learner", teacher.learner, "rsl-ppo")):  # fmt: skip
+                            ("learner", teacher.learner, "rsl-ppo"),
+                            ("setting", setting(teacher.cfg.task), setting(task_cfg))):  # fmt: skip
         if got != want:
             raise CheckpointError(f"teacher '{path}' is a run of {what} '{got}', not '{want}'")
-    got, want = (getattr(getattr(c, "scene", None), "setting", None)
-                 for c in (teacher.cfg.task, task_cfg))  # fmt: skip
-    if task_cfg is not None and got != want:
-        raise CheckpointError(f"teacher '{path}' was trained in setting '{got}', not "
-                              f"'{want}': add --set setting={got}")  # fmt: skip
     if not teacher.checkpoint_path().is_file():
         raise CheckpointError(f"teacher '{path}' has no checkpoint ({teacher.checkpoint_path()})")
     if cfg.init_student:
@@ -449,7 +450,7 @@ def train(run, args) -> int:
 
     cfg: Config = run.cfg.learner
     # also checked before the folder exists
-    teacher = check_config(cfg, run.task, run.hand, task_cfg=run.cfg.task)
+    teacher = check_config(cfg, run.task, run.hand, run.cfg.task)
 
     def build(env, device, multi_gpu):
         alg = make_distill(env, cfg, teacher.cfg.learner, device, multi_gpu)
