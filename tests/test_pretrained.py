@@ -268,6 +268,37 @@ def test_the_shipped_rotate_z_policy_turns_the_cube():
     assert turned["trained"] > 0.3 and turned["trained"] > 3 * max(turned["random"], 0.05)
 
 
+def test_the_shipped_reorientation_policy_reaches_targets():
+    """pretrained:reorient/shadow-like turns the cube to uniform SO(3) targets (the protocol's
+    evaluation config) far more often than random actions, over the same 200 steps of the
+    same 32 worlds (measured: 29 targets against 0 at seed 42; 1.10 per episode on the
+    protocol)."""
+    import torch
+
+    from dexrl.eval import play
+    from dexrl.learners import rsl_ppo
+
+    run, _ = pretrained.open_target("pretrained:reorient/shadow-like")
+    cfg = pretrained.eval_task_config(run.cfg.task)
+    assert cfg.target_max_angle == pytest.approx(
+        math.pi
+    )  # the protocol's targets, not the curriculum's
+    reached = {}
+    for who in ("trained", "random"):
+        env = rsl_ppo.make_env(run, 32, 42, threads=1, task_cfg=cfg)
+        actor = play.make_actor(run, who, env, 42)
+        obs, prev, count = env.get_observations(), torch.zeros(32), 0
+        with torch.inference_mode():
+            for _ in range(200):
+                obs, _, _, ex = env.step(actor(obs))
+                now = ex["metrics"]["targets_reached"]  # per episode; back to 0 at a reset
+                count += int((now - prev).clamp(min=0).sum())
+                prev = now.clone()
+        env.close()
+        reached[who] = count
+    assert reached["trained"] >= 15 and reached["trained"] > 5 * max(reached["random"], 1)
+
+
 @pytest.mark.parametrize("hand, setting", [("three-finger", "table"), ("four-finger", "air")])
 def test_the_shipped_visual_student_acts_on_held_out_objects(hand, setting):
     """pretrained:visual-dexterity/<hand>-<setting>, a point-cloud student (rsl-distill),
