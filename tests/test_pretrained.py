@@ -271,7 +271,7 @@ def test_the_shipped_rotate_z_policy_turns_the_cube():
 def test_the_shipped_reorientation_policy_reaches_targets():
     """pretrained:reorient/shadow-like turns the cube to uniform SO(3) targets (the protocol's
     evaluation config) far more often than random actions, over the same 200 steps of the
-    same 32 worlds (measured: 29 targets against 0 at seed 42; 1.10 per episode on the
+    same 32 worlds (measured: 39 targets against 0 at seed 42; 1.88 per episode on the
     protocol)."""
     import torch
 

@@ -240,8 +240,8 @@ def grasp_fraction(actuator: str) -> float | None:
 #   level on the protocol, 0.073 against 0.070);
 # - with rsl-ppo, :data:`LEARNER_PRESETS`' changes to its ``cpu`` preset.
 # Together they are trial R15's recipe, the shipped policy's first 38.3 M steps (then forked
-# with ``entropy_coef=0.005``, trial R22, and at 58.5 M with 0.002, trial R23: 1.10 on the
-# protocol at 79.1 M steps; random 0.020).
+# with ``entropy_coef=0.005``, trial R22, and at 58.5 M with 0.002, trial R23: 1.88 on the
+# protocol at 91.4 M steps; random 0.020).
 PRESETS: dict[str, ReorientConfig] = {
     "paper": ReorientConfig(),
     "cpu": ReorientConfig(
