@@ -269,34 +269,24 @@ def test_the_shipped_rotate_z_policy_turns_the_cube():
 
 
 def test_the_shipped_reorientation_policy_reaches_targets():
-    """pretrained:reorient/shadow-like turns the cube to uniform SO(3) targets (the protocol's
-    evaluation config) far more often than random actions, over the same 200 steps of the
-    same 32 worlds (measured: 39 targets against 0 at seed 42; 1.88 per episode on the
-    protocol)."""
-    import torch
-
+    """pretrained:reorient/shadow-like, on the protocol's config (uniform SO(3) targets, not
+    the curriculum's), reaches far more consecutive targets than random actions in the same
+    32 episodes of the same 32 worlds, counted by the protocol's own episode loop (1.88 per
+    episode here, measured, against random's 0.00; 1.88 on the protocol's 3 × 100)."""
     from dexrl.eval import play
+    from dexrl.eval import reorient as ev
     from dexrl.learners import rsl_ppo
 
     run, _ = pretrained.open_target("pretrained:reorient/shadow-like")
     cfg = pretrained.eval_task_config(run.cfg.task)
-    assert cfg.target_max_angle == pytest.approx(
-        math.pi
-    )  # the protocol's targets, not the curriculum's
-    reached = {}
+    assert cfg.target_max_angle == pytest.approx(math.pi)
+    mean = {}
     for who in ("trained", "random"):
         env = rsl_ppo.make_env(run, 32, 42, threads=1, task_cfg=cfg)
-        actor = play.make_actor(run, who, env, 42)
-        obs, prev, count = env.get_observations(), torch.zeros(32), 0
-        with torch.inference_mode():
-            for _ in range(200):
-                obs, _, _, ex = env.step(actor(obs))
-                now = ex["metrics"]["targets_reached"]  # per episode; back to 0 at a reset
-                count += int((now - prev).clamp(min=0).sum())
-                prev = now.clone()
+        ep = ev.run_episodes(env, play.make_actor(run, who, env, 42), 32)
         env.close()
-        reached[who] = count
-    assert reached["trained"] >= 15 and reached["trained"] > 5 * max(reached["random"], 1)
+        mean[who] = float(np.mean(ep["consecutive_successes"]))
+    assert mean["trained"] > 0.8 and mean["trained"] > 10 * max(mean["random"], 0.03)
 
 
 @pytest.mark.parametrize("hand, setting", [("three-finger", "table"), ("four-finger", "air")])
