@@ -38,16 +38,20 @@ POLICIES = ("trained", "random", "zero")
 def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
     """Worlds × frames per second of the student's observations, one thread: the stage-1
     synthetic clouds (64 and 256 worlds) and the stage-2 rendered depth clouds (16 and 64
-    worlds: rendering is one world at a time), the observation call alone and a whole env
-    step with it."""
+    worlds: rendering is one world at a time; unsegmented and segmented at the default camera,
+    and segmented at 120 × 90 px and 25°), the observation call alone and a whole env step with it;
+    for depth, the median number of pixels per world that its points are drawn from."""
     from dexrl import registry
 
     torch.set_num_threads(1)
     rows = []
-    for obs, worlds in (("synthetic-points", (64, 256)), ("depth-points", (16, 64))):
+    narrow = {"depth_segment": True, "depth_width": 120, "camera_fovy": 25.0}
+    for obs, worlds, sets in (("synthetic-points", (64, 256), {}), ("depth-points", (16, 64), {}),
+                              ("depth-points", (16,), {"depth_segment": True}),
+                              ("depth-points", (16,), narrow)):  # fmt: skip
         for n in worlds:
             env = registry.make_env("visual-reorient", n, hand, seed=0, nthread=1,
-                                    preset_name="cpu", obs=obs)  # fmt: skip
+                                    preset_name="cpu", obs=obs, **sets)  # fmt: skip
             st = env.state()
             t = time.perf_counter()
             for _ in range(frames):
@@ -59,7 +63,14 @@ def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
                 env.step(a)
             step_rate = n * frames / (time.perf_counter() - t)
             points = env.get_observations()["points"].shape[1] // 4
-            rows.append((obs, n, points, obs_rate, step_rate))
+            depth = env.task.depth
+            pixels = f"{depth.last_counts.median().item():,}" if depth is not None else "–"
+            name = (
+                obs
+                + (", segmented" if sets else "")
+                + (", 120 px, 25°" if "camera_fovy" in sets else "")
+            )
+            rows.append((name, n, points, pixels, obs_rate, step_rate))
             env.close()
     return rows
 
@@ -175,11 +186,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def print_throughput(hand: str) -> None:
-    print("\n| observation | worlds | points per world | the observation alone "
-          "(worlds × frames / s) | env steps with it (worlds × frames / s) |")  # fmt: skip
-    print("|---|---|---|---|---|")
-    for obs, n, p, obs_rate, step_rate in cloud_throughput(hand):
-        print(f"| {obs} | {n} | {p} | {obs_rate:,.0f} | {step_rate:,.0f} |")
+    print("\n| observation | worlds | points per world | camera pixels drawn from (median) | "
+          "the observation alone (worlds × frames / s) | env steps with it (worlds × frames / "
+          "s) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for obs, n, p, pixels, obs_rate, step_rate in cloud_throughput(hand):
+        print(f"| {obs} | {n} | {p} | {pixels} | {obs_rate:,.0f} | {step_rate:,.0f} |")
     print("\n| student PointNet widths | points per world | acting (samples / s) | "
           "learning, forward + backward (samples / s) |")  # fmt: skip
     print("|---|---|---|---|")

@@ -33,8 +33,12 @@ from torch import nn
 VARIANTS = ("max", "per-source", "max+centre", "per-source+centre", "max+centre+goalrot")
 
 
-def collect(teacher: str, envs: int, steps: int, every: int, seed: int, objects: str = "train"):
-    """[T, N, P·4] clouds and [T, N, 9] labels, a frame every ``every`` control steps."""
+def collect(teacher: str, envs: int, steps: int, every: int, seed: int, objects: str = "train",
+            sets: tuple[str, ...] = ()):  # fmt: skip
+    """[T, N, P·4] clouds and [T, N, 9] labels, a frame every ``every`` control steps;
+    ``sets`` (``key=value``) change the task's config after the probe's own settings (e.g.
+    ``obs=depth-points``, ``depth_segment=true``)."""
+    from dexrl import config as config_mod
     from dexrl import registry
 
     overrides = {"obs": "synthetic-points", "points_hand": 64, "points_object": 64,
@@ -47,12 +51,15 @@ def collect(teacher: str, envs: int, steps: int, every: int, seed: int, objects:
         from dexrl.runs.lifecycle import Run
 
         run = Run.open(teacher)
-        env = rsl_ppo.make_env(run, envs, seed, threads=1,
-                               task_cfg=replace(run.cfg.task, **overrides))  # fmt: skip
+        task_cfg = config_mod.apply_sets(replace(run.cfg.task, **overrides), list(sets))
+        env = rsl_ppo.make_env(run, envs, seed, threads=1, task_cfg=task_cfg)
         actor = rsl_ppo.load_actor(run, env)
     else:
-        env = registry.make_env("visual-reorient", envs, "three-finger", seed=seed, nthread=1,
-                                preset_name="cpu", **overrides)  # fmt: skip
+        task_cfg = config_mod.apply_sets(
+            config_mod.override(registry.preset("visual-reorient", "cpu"), **overrides), list(sets)
+        )
+        env = registry.make_env("visual-reorient", envs, "three-finger", task_cfg, seed=seed,
+                                nthread=1)  # fmt: skip
     obs, base_rot_t = env.get_observations(), env.task.clouds.base_rot_t
     gen = torch.Generator().manual_seed(seed)
     clouds, labels = [], []
@@ -186,6 +193,15 @@ def main(argv=None) -> int:
         default="train",
         help="the object split the frames are collected on",
     )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a task setting after the probe's own (repeatable): e.g. obs=depth-points, "
+        "depth_segment=true",
+    )
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     if any(k < 1 for k in a.icp):
@@ -202,7 +218,8 @@ def main(argv=None) -> int:
     if not 0 < held < a.envs:
         p.error(f"--held-out must be in [1, {a.envs - 1}], got {held}")
     t = time.time()
-    clouds, labels, base_rot_t = collect(a.teacher, a.envs, a.steps, a.every, a.seed, a.objects)
+    clouds, labels, base_rot_t = collect(a.teacher, a.envs, a.steps, a.every, a.seed, a.objects,
+                                        tuple(a.sets))  # fmt: skip
     who = f"teacher {a.teacher}" if a.teacher else "uniform random actions"
     print(f"collected {clouds.shape[0]}×{clouds.shape[1]} frames ({a.objects} objects) under {who} in "
           f"{time.time() - t:.0f} s")  # fmt: skip

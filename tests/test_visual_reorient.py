@@ -564,23 +564,29 @@ def test_point_cloud_student_distils_from_a_teacher(tmp_path, capsys):
     assert a.keys() == b.keys() and not all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_depth_points_back_project_onto_the_scene():
-    """Stage 2: every rendered depth point lies on something the camera can see: the table
-    top, the object, the target marker or the hand (near its forward-kinematics points); and
-    each world's object is seen."""
-    e = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
-                          obs="depth-points", depth_noise=0.0, depth_dropout=0.0,
-                          preset_name="cpu")  # fmt: skip
+def _depth_points_in_world(e):
+    """The camera's and the hand's points of ``e``'s first observation, in the world."""
     task = e.task
     n_cam, n_hand = task.cfg.depth_points, task.cfg.points_hand
-    pts = e.get_observations()["points"].view(2, -1, 4)
+    pts = e.get_observations()["points"].view(e.num_envs, -1, 4)
     assert pts.shape[1] == n_cam + n_hand + task.cfg.points_object
     H = task.cfg.scene.hand_height
 
     def world(p):  # base frame → world: (x, y, z) → (x, −y, H − z)
         return torch.stack((p[..., 0], -p[..., 1], H - p[..., 2]), -1)
 
-    cam, hand = world(pts[:, :n_cam, :3]), world(pts[:, n_cam : n_cam + n_hand, :3])
+    return world(pts[:, :n_cam, :3]), world(pts[:, n_cam : n_cam + n_hand, :3])
+
+
+def test_depth_points_back_project_onto_the_scene():
+    """Stage 2: every rendered depth point lies on something a camera can see: the table
+    top, the object or the hand (near its forward-kinematics points), never on the target
+    marker (a picture for videos); and each world's object is seen."""
+    e = registry.make_env("visual-reorient", 2, "three-finger", seed=0, nthread=1,
+                          obs="depth-points", depth_noise=0.0, depth_dropout=0.0,
+                          preset_name="cpu")  # fmt: skip
+    task = e.task
+    cam, hand = _depth_points_in_world(e)
     st = e.state()
     radius = torch.tensor([s.radius for s in objects_mod.objects("all")])[task.shape][:, None]
     on_table = cam[..., 2].abs() < 2e-3
@@ -589,7 +595,47 @@ def test_depth_points_back_project_onto_the_scene():
     # 128 hand points lie ~3 cm apart on the base plate, the hand's largest surface
     on_hand = (cam[:, :, None] - hand[:, None]).norm(dim=-1).amin(-1) < 0.035
     assert bool(on_obj.any(-1).all())  # the camera sees each world's object
-    assert bool((on_table | on_obj | on_marker | on_hand).all())
+    assert not bool(on_marker.any())
+    assert bool((on_table | on_obj | on_hand).all())
+    e.close()
+
+
+@pytest.mark.parametrize("setting", ["table", "air"])
+def test_segmented_depth_points_are_the_objects(setting):
+    """``depth_segment``: the camera's points that remain lie on the object, none on the
+    table, the support or the hand, with the default depth noise and dropout; and the
+    renderer's own segmentation (geom ids per pixel) agrees that the object's pixels are
+    kept and the rest dropped."""
+    from dexrl.tasks.visual_points import off_known_geoms
+
+    hand = "three-finger" if setting == "table" else "four-finger"
+    e = registry.make_env("visual-reorient", 3, hand, seed=1, nthread=1, setting=setting,
+                          obs="depth-points", depth_segment=True, depth_width=120,
+                          camera_fovy=25.0, preset_name="cpu")  # fmt: skip
+    task = e.task
+    cam, _ = _depth_points_in_world(e)
+    st = e.state()
+    radius = torch.tensor([s.radius for s in objects_mod.objects("all")])[task.shape][:, None]
+    seen = cam.abs().sum((1, 2)) > 0  # a world whose object is hidden gives zeros
+    assert bool(seen.any())
+    dist = (cam - st.obj_pos[:, None]).norm(dim=-1)
+    assert bool((dist[seen] <= radius[seen] + 8e-3).all())  # 2 mm noise, 4σ
+    # against the renderer's segmentation of world 0, noise-free
+    dc = task.depth
+    depth, pos, rot = dc.render_depth(task.sim, 0)
+    seg = mujoco.Renderer(dc.model, height=dc.height, width=dc.width)
+    seg.enable_segmentation_rendering()
+    seg.update_scene(dc.data, camera=dc.cam, scene_option=dc.scene_option)
+    ids = seg.render()[..., 0].reshape(-1)
+    seg.close()
+    z = torch.as_tensor(depth.reshape(-1))
+    valid = (z < dc.max_depth).numpy()
+    pts = dc._to_world(dc.rays * z[:, None], pos, rot).numpy()
+    kept = valid & off_known_geoms(dc.model, dc.data, dc.known, pts, dc.segment_margin)
+    is_obj = np.isin(ids, np.flatnonzero(dc.model.geom_bodyid == task.obj_body))
+    assert not bool((kept & ~is_obj).any())  # nothing but the object is kept
+    # the margin (8 mm) takes the object's points near a fingertip or its support
+    assert (kept & is_obj).sum() >= 0.8 * (valid & is_obj).sum()
     e.close()
 
 

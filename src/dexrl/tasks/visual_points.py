@@ -132,23 +132,34 @@ class SyntheticClouds:
 
 
 class DepthClouds:
-    """Stage 2: the depth camera's rendered points (occluded, noisy, not segmented: table,
-    hand and object alike), back-projected with the camera's intrinsics and extrinsics, plus
-    the hand's points from forward kinematics and the goal's, in the base frame.
+    """Stage 2: the depth camera's rendered points (occluded and noisy), back-projected with
+    the camera's intrinsics and extrinsics, plus the hand's points from forward kinematics
+    and the goal's, in the base frame.
 
     ``__call__(sim, clouds, target_quat, shape, generator)`` → [N, n_camera + n_hand +
-    n_object, 4] (x, y, z, source: camera points carry :data:`SOURCE_OBJECT`, as the student
-    cannot tell them apart). Rendering is one world at a time (MuJoCo's OpenGL renderer, EGL
-    headless): each world's own model fields (its object) are copied into the renderer's
-    model, its state into one MjData, then forward kinematics and the camera pose. Pixels
-    farther than ``max_depth`` (the background) are dropped, ``dropout`` of the rest at
-    random, depth gets N(0, ``depth_noise``²) noise, and ``n_camera`` points are drawn from
-    what is left (repeated when fewer remain; zeros when none does).
+    n_object, 4] (x, y, z, source: camera points carry :data:`SOURCE_OBJECT`). Rendering is
+    one world at a time (MuJoCo's OpenGL renderer, EGL headless): each world's own model
+    fields (its object) are copied into the renderer's model, its state into one MjData, then
+    forward kinematics and the camera pose. Only geom groups 0 and 1 are drawn: the target
+    marker (group 2) is a picture for videos, not something a camera sees. Pixels farther
+    than ``max_depth`` (the background) are dropped, ``dropout`` of the rest at random, and
+    depth gets N(0, ``depth_noise``²) noise.
+
+    Unsegmented (``segment=False``, the paper's input), the camera points are drawn from every
+    pixel left: table, hand and object alike. With ``segment=True`` a point is dropped when it
+    lies within ``segment_margin`` of a geom the robot knows without seeing it: the table,
+    the object's support and the hand's own geoms, posed by forward kinematics
+    (:func:`off_known_geoms`). What is left is the object as the camera sees it, partial
+    and noisy, as a real system's workspace crop and robot mask give it; the students'
+    classical rotation estimate (``point_goal_rotation``) needs the object's points apart.
+    ``n_camera`` points are drawn from what is left (repeated when fewer remain; zeros when
+    none does).
     """
 
     def __init__(self, model: mujoco.MjModel, camera: str, *, width: int = 80, height: int = 60,
                  n_camera: int = 256, depth_noise: float = 0.002, dropout: float = 0.1,
-                 max_depth: float = 0.6) -> None:  # fmt: skip
+                 max_depth: float = 0.6, segment: bool = False, segment_margin: float = 0.008,
+                 object_body: int = -1) -> None:  # fmt: skip
         import copy
 
         self.model = copy.copy(model)
@@ -159,6 +170,8 @@ class DepthClouds:
         self.width, self.height = int(width), int(height)
         self.renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
         self.renderer.enable_depth_rendering()
+        self.scene_option = mujoco.MjvOption()
+        self.scene_option.geomgroup[2:] = 0
         fovy = np.radians(model.cam_fovy[self.cam])
         f = 0.5 * self.height / np.tan(0.5 * fovy)
         u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
@@ -168,6 +181,12 @@ class DepthClouds:
         self.rays = torch.as_tensor(rays, dtype=torch.float32)
         self.n_camera, self.depth_noise = int(n_camera), float(depth_noise)
         self.dropout, self.max_depth = float(dropout), float(max_depth)
+        self.segment, self.segment_margin = bool(segment), float(segment_margin)
+        self.last_counts = torch.zeros(0, dtype=torch.long)
+        if self.segment and object_body < 0:
+            raise ValueError("segment=True needs object_body, the body the camera looks for")
+        drawn = model.geom_group <= 1
+        self.known = np.flatnonzero(drawn & (model.geom_bodyid != object_body)).astype(np.int64)
 
     def render_depth(self, sim, world: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World ``world``'s depth image [H, W] (m) and the camera's pose (pos [3], R [3, 3])."""
@@ -177,14 +196,17 @@ class DepthClouds:
         d.mocap_quat[:] = sim.mocap_quat[world].numpy()
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        self.renderer.update_scene(d, camera=self.cam)
+        self.renderer.update_scene(d, camera=self.cam, scene_option=self.scene_option)
         depth = self.renderer.render()
         return depth, d.cam_xpos[self.cam].copy(), d.cam_xmat[self.cam].reshape(3, 3).copy()
 
     def camera_points(self, sim, generator: torch.Generator | None = None) -> torch.Tensor:
-        """[N, n_camera, 3] world points seen by the camera in every world."""
+        """[N, n_camera, 3] world points seen by the camera in every world (with ``segment``,
+        only those off every known geom). ``last_counts`` [N] keeps how many pixels each
+        world's points were drawn from."""
         n = sim.num_worlds
         out = torch.zeros((n, self.n_camera, 3))
+        self.last_counts = torch.zeros(n, dtype=torch.long)
         for w in range(n):
             depth, pos, rot = self.render_depth(sim, w)
             z = torch.as_tensor(depth.reshape(-1), dtype=torch.float32)
@@ -192,17 +214,34 @@ class DepthClouds:
             if self.dropout > 0:
                 keep &= torch.rand(z.shape, generator=generator) >= self.dropout
             idx = keep.nonzero().flatten()
+            if self.segment and idx.numel() > 0:
+                zz = z[idx]
+                if self.depth_noise > 0:
+                    zz = zz + self.depth_noise * torch.randn(zz.shape, generator=generator)
+                pts = self._to_world(self.rays[idx] * zz[:, None], pos, rot)
+                off = off_known_geoms(self.model, self.data, self.known, pts.numpy(),
+                                      self.segment_margin)  # fmt: skip
+                pts = pts[torch.as_tensor(off)]
+                self.last_counts[w] = pts.shape[0]
+                if pts.shape[0] > 0:
+                    pick = torch.randint(0, pts.shape[0], (self.n_camera,), generator=generator)
+                    out[w] = pts[pick]
+                continue
+            self.last_counts[w] = idx.numel()
             if idx.numel() == 0:
                 continue
             pick = idx[torch.randint(0, idx.numel(), (self.n_camera,), generator=generator)]
             zz = z[pick]
             if self.depth_noise > 0:
                 zz = zz + self.depth_noise * torch.randn(zz.shape, generator=generator)
-            cam = self.rays[pick] * zz[:, None]
-            out[w] = cam @ torch.as_tensor(rot, dtype=torch.float32).T + torch.as_tensor(
-                pos, dtype=torch.float32
-            )
+            out[w] = self._to_world(self.rays[pick] * zz[:, None], pos, rot)
         return out
+
+    @staticmethod
+    def _to_world(cam: torch.Tensor, pos, rot) -> torch.Tensor:
+        return cam @ torch.as_tensor(rot, dtype=torch.float32).T + torch.as_tensor(
+            pos, dtype=torch.float32
+        )
 
     def __call__(self, sim, clouds: SyntheticClouds, target_quat, shape, generator=None,
                  scale=None):  # fmt: skip
@@ -218,3 +257,44 @@ class DepthClouds:
 
     def close(self) -> None:
         self.renderer.close()
+
+
+def off_known_geoms(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray,
+                    pts: np.ndarray, margin: float) -> np.ndarray:  # fmt: skip
+    """[P] bool: whether each world point lies farther than ``margin`` (m) from every geom of
+    ``geoms``, posed as ``data`` has them (after forward kinematics). The signed distance is
+    exact for spheres, capsules, cylinders, boxes and planes; other types (meshes,
+    ellipsoids) use their bounding sphere. The geoms are taken largest first and each drops
+    the points it claims, so that the table, which most pixels show, leaves few to the
+    hand's geoms.
+
+    Written here because MuJoCo measures distances between geoms (``mj_geomDistance``) and
+    along rays, not from a cloud of points to a geom; this is the few lines of signed
+    distances of primitives, vectorised over the points."""
+    alive = np.arange(len(pts))
+    for g in geoms[np.argsort(-model.geom_rbound[geoms], kind="stable")]:
+        if alive.size == 0:
+            break
+        size = model.geom_size[g]
+        local = (pts[alive] - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)  # → geom
+        t = model.geom_type[g]
+        if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+            d = np.sqrt((local**2).sum(1)) - size[0]
+        elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            dz = np.abs(local[:, 2]) - size[1]
+            d = np.sqrt((local[:, :2] ** 2).sum(1) + np.maximum(dz, 0) ** 2) - size[0]
+        elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            qr = np.sqrt((local[:, :2] ** 2).sum(1)) - size[0]
+            qz = np.abs(local[:, 2]) - size[1]
+            d = np.hypot(np.maximum(qr, 0), np.maximum(qz, 0)) + np.minimum(np.maximum(qr, qz), 0)
+        elif t == mujoco.mjtGeom.mjGEOM_BOX:
+            q = np.abs(local) - size
+            d = np.sqrt((np.maximum(q, 0) ** 2).sum(1)) + np.minimum(q.max(1), 0)
+        elif t == mujoco.mjtGeom.mjGEOM_PLANE:
+            d = local[:, 2]
+        else:
+            d = np.sqrt((local**2).sum(1)) - model.geom_rbound[g]
+        alive = alive[d > margin]
+    out = np.zeros(len(pts), dtype=bool)
+    out[alive] = True
+    return out

@@ -118,6 +118,14 @@ class VisualReorientConfig:
     """depth-points: std (m) of Gaussian depth noise."""
     depth_dropout: float = 0.1
     """depth-points: share of valid pixels dropped at random."""
+    depth_segment: bool = False
+    """depth-points: keep only the camera points off every geom the robot knows (the table,
+    the support, the hand posed by forward kinematics): the object as the camera sees it.
+    False (the paper's input) keeps table, hand and object alike."""
+    depth_segment_margin: float = 0.008
+    """depth-points with ``depth_segment``: a point this close (m) to a known geom is that
+    geom's: 4σ of ``depth_noise``, so that noise lifts few table points off the table (at
+    2σ, 4 mm, about as many survived as the object's own pixels)."""
     points_hand: int = 128
     """synthetic-points: points sampled on the hand's geoms."""
     points_object: int = 128
@@ -250,6 +258,8 @@ class VisualReorientConfig:
             raise ValueError("action_ema must be in (0, 1] and action_scale > 0")
         if self.depth_width < 8 or self.depth_points < 1 or not 0 <= self.depth_dropout < 1:
             raise ValueError("depth_width must be >= 8, depth_points >= 1, depth_dropout in [0, 1)")
+        if self.depth_segment_margin < 0:
+            raise ValueError(f"depth_segment_margin must be >= 0, got {self.depth_segment_margin}")
         if self.points_hand < 1 or self.points_object < 1 or self.points_noise < 0:
             raise ValueError("points_hand and points_object must be >= 1, points_noise >= 0")
         if not 0 < self.target_max_angle <= math.pi or self.curriculum_step < 0:
@@ -457,7 +467,9 @@ class VisualReorientTask(TargetCurriculum):
             self.depth = DepthClouds(
                 model, CAMERA, width=cfg.depth_width, height=cfg.depth_width * 3 // 4,
                 n_camera=cfg.depth_points, depth_noise=cfg.depth_noise,
-                dropout=cfg.depth_dropout,
+                dropout=cfg.depth_dropout, segment=cfg.depth_segment,
+                segment_margin=cfg.depth_segment_margin,
+                object_body=sim.name2id(obj.mjOBJ_BODY, OBJECT_BODY),
             )  # fmt: skip
         self.randomized = cfg.randomization.enabled
 
