@@ -46,9 +46,12 @@ def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
     torch.set_num_threads(1)
     rows = []
     narrow = {"depth_segment": True, "depth_width": 120, "camera_fovy": 25.0}
-    for obs, worlds, sets in (("synthetic-points", (64, 256), {}), ("depth-points", (16, 64), {}),
-                              ("depth-points", (16,), {"depth_segment": True}),
-                              ("depth-points", (16,), narrow)):  # fmt: skip
+    for name, obs, worlds, sets in (
+        ("synthetic-points", "synthetic-points", (64, 256), {}),
+        ("depth-points", "depth-points", (16, 64), {}),
+        ("depth-points, segmented", "depth-points", (16,), {"depth_segment": True}),
+        ("depth-points, segmented, 120 px, 25°", "depth-points", (16,), narrow),
+    ):
         for n in worlds:
             env = registry.make_env("visual-reorient", n, hand, seed=0, nthread=1,
                                     preset_name="cpu", obs=obs, **sets)  # fmt: skip
@@ -65,11 +68,6 @@ def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
             points = env.get_observations()["points"].shape[1] // 4
             depth = env.task.depth
             pixels = f"{depth.last_counts.median().item():,}" if depth is not None else "–"
-            name = (
-                obs
-                + (", segmented" if sets else "")
-                + (", 120 px, 25°" if "camera_fovy" in sets else "")
-            )
             rows.append((name, n, points, pixels, obs_rate, step_rate))
             env.close()
     return rows

@@ -43,21 +43,19 @@ def collect(teacher: str, envs: int, steps: int, every: int, seed: int, objects:
 
     overrides = {"obs": "synthetic-points", "points_hand": 64, "points_object": 64,
                  "objects": objects}  # fmt: skip
+    from dataclasses import replace
+
+    from dexrl.learners import rsl_ppo
+    from dexrl.runs.lifecycle import Run
+
+    run = Run.open(teacher) if teacher else None
+    base = run.cfg.task if run else registry.preset("visual-reorient", "cpu")
+    task_cfg = config_mod.apply_sets(replace(base, **overrides), list(sets))
     actor = None
-    if teacher:
-        from dataclasses import replace
-
-        from dexrl.learners import rsl_ppo
-        from dexrl.runs.lifecycle import Run
-
-        run = Run.open(teacher)
-        task_cfg = config_mod.apply_sets(replace(run.cfg.task, **overrides), list(sets))
+    if run:
         env = rsl_ppo.make_env(run, envs, seed, threads=1, task_cfg=task_cfg)
         actor = rsl_ppo.load_actor(run, env)
     else:
-        task_cfg = config_mod.apply_sets(
-            config_mod.override(registry.preset("visual-reorient", "cpu"), **overrides), list(sets)
-        )
         env = registry.make_env("visual-reorient", envs, "three-finger", task_cfg, seed=seed,
                                 nthread=1)  # fmt: skip
     obs, base_rot_t = env.get_observations(), env.task.clouds.base_rot_t

@@ -185,8 +185,10 @@ class DepthClouds:
         self.last_counts = torch.zeros(0, dtype=torch.long)
         if self.segment and object_body < 0:
             raise ValueError("segment=True needs object_body, the body the camera looks for")
-        drawn = model.geom_group <= 1
-        self.known = np.flatnonzero(drawn & (model.geom_bodyid != object_body)).astype(np.int64)
+        # the geoms the camera draws, but the object's; largest first (:func:`off_known_geoms`)
+        drawn = np.asarray(self.scene_option.geomgroup)[model.geom_group] > 0
+        known = np.flatnonzero(drawn & (model.geom_bodyid != object_body))
+        self.known = known[np.argsort(-model.geom_rbound[known], kind="stable")]
 
     def render_depth(self, sim, world: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World ``world``'s depth image [H, W] (m) and the camera's pose (pos [3], R [3, 3])."""
@@ -214,34 +216,36 @@ class DepthClouds:
             if self.dropout > 0:
                 keep &= torch.rand(z.shape, generator=generator) >= self.dropout
             idx = keep.nonzero().flatten()
-            if self.segment and idx.numel() > 0:
-                zz = z[idx]
-                if self.depth_noise > 0:
-                    zz = zz + self.depth_noise * torch.randn(zz.shape, generator=generator)
-                pts = self._to_world(self.rays[idx] * zz[:, None], pos, rot)
-                off = off_known_geoms(self.model, self.data, self.known, pts.numpy(),
-                                      self.segment_margin)  # fmt: skip
-                pts = pts[torch.as_tensor(off)]
-                self.last_counts[w] = pts.shape[0]
-                if pts.shape[0] > 0:
-                    pick = torch.randint(0, pts.shape[0], (self.n_camera,), generator=generator)
-                    out[w] = pts[pick]
+            count = idx.numel()
+            if count == 0:
                 continue
-            self.last_counts[w] = idx.numel()
-            if idx.numel() == 0:
-                continue
-            pick = idx[torch.randint(0, idx.numel(), (self.n_camera,), generator=generator)]
-            zz = z[pick]
+            if not self.segment:  # draw first: only the drawn pixels need noise and a ray
+                idx = idx[self._draw(count, generator)]
+            zz = z[idx]
             if self.depth_noise > 0:
                 zz = zz + self.depth_noise * torch.randn(zz.shape, generator=generator)
-            out[w] = self._to_world(self.rays[pick] * zz[:, None], pos, rot)
+            pts = self._to_world(self.rays[idx] * zz[:, None], pos, rot)
+            if self.segment:  # the noisy points are what is segmented, as a real camera's
+                pts = pts[torch.as_tensor(off_known_geoms(self.model, self.data, self.known,
+                                                          pts.numpy(), self.segment_margin))]  # fmt: skip
+                count = pts.shape[0]
+                if count:
+                    pts = pts[self._draw(count, generator)]
+            self.last_counts[w] = count
+            if count:
+                out[w] = pts
         return out
 
     @staticmethod
     def _to_world(cam: torch.Tensor, pos, rot) -> torch.Tensor:
+        """Camera-frame points [P, 3] → the world, by the camera's pose (pos [3], R [3, 3])."""
         return cam @ torch.as_tensor(rot, dtype=torch.float32).T + torch.as_tensor(
             pos, dtype=torch.float32
         )
+
+    def _draw(self, count: int, generator) -> torch.Tensor:
+        """``n_camera`` indices into ``count`` candidates, with repetition."""
+        return torch.randint(0, count, (self.n_camera,), generator=generator)
 
     def __call__(self, sim, clouds: SyntheticClouds, target_quat, shape, generator=None,
                  scale=None):  # fmt: skip
@@ -264,15 +268,15 @@ def off_known_geoms(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarra
     """[P] bool: whether each world point lies farther than ``margin`` (m) from every geom of
     ``geoms``, posed as ``data`` has them (after forward kinematics). The signed distance is
     exact for spheres, capsules, cylinders, boxes and planes; other types (meshes,
-    ellipsoids) use their bounding sphere. The geoms are taken largest first and each drops
-    the points it claims, so that the table, which most pixels show, leaves few to the
-    hand's geoms.
+    ellipsoids) use their bounding sphere. The geoms are taken in the order given and each
+    drops the points it claims: given largest first (as :class:`DepthClouds` keeps them),
+    the table, which most pixels show, leaves few to the hand's geoms.
 
     Written here because MuJoCo measures distances between geoms (``mj_geomDistance``) and
     along rays, not from a cloud of points to a geom; this is the few lines of signed
     distances of primitives, vectorised over the points."""
     alive = np.arange(len(pts))
-    for g in geoms[np.argsort(-model.geom_rbound[geoms], kind="stable")]:
+    for g in geoms:
         if alive.size == 0:
             break
         size = model.geom_size[g]
