@@ -39,7 +39,8 @@ def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
     """Worlds × frames per second of the student's observations, one thread: the stage-1
     synthetic clouds (64 and 256 worlds) and the stage-2 rendered depth clouds (16 and 64
     worlds: rendering is one world at a time; unsegmented and segmented at the default camera,
-    and segmented at 120 × 90 px and 25°), the observation call alone and a whole env step with it;
+    and segmented at 120 × 90 px and 25°, then registered to the object's shape, ``depth_fit``),
+    the observation call alone and a whole env step with it;
     for depth, the median number of pixels per world that its points are drawn from."""
     from dexrl import registry
 
@@ -51,6 +52,12 @@ def cloud_throughput(hand: str, frames: int = 20) -> list[tuple]:
         ("depth-points", "depth-points", (16, 64), {}),
         ("depth-points, segmented", "depth-points", (16,), {"depth_segment": True}),
         ("depth-points, segmented, 120 px, 25°", "depth-points", (16,), narrow),
+        (
+            "the same, fitted to the shape (depth_fit)",
+            "depth-points",
+            (16,),
+            {**narrow, "depth_fit": True},
+        ),
     ):
         for n in worlds:
             env = registry.make_env("visual-reorient", n, hand, seed=0, nthread=1,

@@ -115,10 +115,20 @@ class SyntheticClouds:
 
     def __call__(self, xpos, xquat, obj_pos, obj_quat, target_quat, shape, generator=None,
                  scale=None):  # fmt: skip
-        n = obj_pos.shape[0]
         local = self.local(shape, scale)  # [N, K, 3]
         k = local.shape[1]
         obj = quat_rotate(obj_quat[:, None].expand(-1, k, -1), local) + obj_pos[:, None]
+        return self._assemble(xpos, xquat, obj, target_quat, shape, generator, scale)
+
+    def placed(self, xpos, xquat, obj_rot, obj_pos, target_quat, shape, generator=None,
+               scale=None):  # fmt: skip
+        """As calling it, the object's points posed by rotation matrices ``obj_rot`` [N, 3, 3]
+        (an estimate of its pose: stage 2's fit, ``depth_fit``) rather than quaternions."""
+        obj = self.local(shape, scale) @ obj_rot.transpose(-1, -2) + obj_pos[:, None]
+        return self._assemble(xpos, xquat, obj, target_quat, shape, generator, scale)
+
+    def _assemble(self, xpos, xquat, obj, target_quat, shape, generator, scale):
+        n, k = obj.shape[:2]
         hand = self.hand(xpos, xquat)
         pts = torch.cat((hand, obj), 1)
         if self.noise > 0:

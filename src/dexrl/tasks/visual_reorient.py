@@ -126,6 +126,18 @@ class VisualReorientConfig:
     """depth-points with ``depth_segment``: a point this close (m) to a known geom is that
     geom's: 4σ of ``depth_noise``, so that noise lifts few table points off the table (at
     2σ, 4 mm, about as many survived as the object's own pixels)."""
+    depth_fit: bool = False
+    """depth-points with ``depth_segment``: register the camera's object points to the
+    object's shape (known: the goal cloud is it), point to face, from many starting
+    rotations and the last step's fit (:class:`~dexrl.tasks.shape_fit.ShapeFit`), and give
+    the student the shape's ``points_object`` points at the fitted pose in place of the
+    camera's: the stage-1 layout (hand, object, goal), so that a stage-1 student acts on it
+    unchanged and is fine-tuned on the fit's errors. A labelled departure: the paper's
+    network reads the camera's cloud itself."""
+    depth_fit_starts: int = 32
+    """depth_fit: starting rotations per world and step (a quarter near the last fit)."""
+    depth_fit_rounds: int = 2
+    """depth_fit: rounds of keeping the best eighth and turning it by smaller rotations."""
     points_hand: int = 128
     """synthetic-points: points sampled on the hand's geoms."""
     points_object: int = 128
@@ -260,6 +272,13 @@ class VisualReorientConfig:
             raise ValueError("depth_width must be >= 8, depth_points >= 1, depth_dropout in [0, 1)")
         if self.depth_segment_margin < 0:
             raise ValueError(f"depth_segment_margin must be >= 0, got {self.depth_segment_margin}")
+        if self.depth_fit and not (self.obs == "depth-points" and self.depth_segment):
+            raise ValueError(f"depth_fit=True registers the camera's object points: it needs "
+                             f"obs='depth-points' and depth_segment=True, got obs={self.obs!r}, "
+                             f"depth_segment={self.depth_segment}")  # fmt: skip
+        if self.depth_fit_starts < 8 or self.depth_fit_rounds < 0:
+            raise ValueError(f"depth_fit_starts must be >= 8 and depth_fit_rounds >= 0, got "
+                             f"{self.depth_fit_starts} and {self.depth_fit_rounds}")  # fmt: skip
         if self.points_hand < 1 or self.points_object < 1 or self.points_noise < 0:
             raise ValueError("points_hand and points_object must be >= 1, points_noise >= 0")
         if not 0 < self.target_max_angle <= math.pi or self.curriculum_step < 0:
@@ -471,6 +490,15 @@ class VisualReorientTask(TargetCurriculum):
                 segment_margin=cfg.depth_segment_margin,
                 object_body=sim.name2id(obj.mjOBJ_BODY, OBJECT_BODY),
             )  # fmt: skip
+        self.fit = None
+        if cfg.depth_fit:
+            from dexrl.tasks.shape_fit import ShapeFit
+
+            self.fit = ShapeFit(shapes, starts=cfg.depth_fit_starts, rounds=cfg.depth_fit_rounds,
+                                seed=int(cfg.scene.object_seed) + 104729, device=dev)  # fmt: skip
+            # the last step's fit per world (rotation, translation, whether there is one)
+            self.fit_prev = (torch.eye(3, device=dev).repeat(n, 1, 1), z((n, 3), device=dev),
+                             z(n, dtype=torch.bool, device=dev))  # fmt: skip
         self.randomized = cfg.randomization.enabled
 
     def close(self) -> None:
@@ -640,6 +668,8 @@ class VisualReorientTask(TargetCurriculum):
             pos[:, 2] = 0.001 - lowest
         self.target_quat[ids] = self.sample_targets(quat, generator)
         self.remember_angle(quat, ids)
+        if self.fit is not None:  # a new episode: the object is placed anew, not tracked
+            self.fit_prev[2][ids] = False
         self.start_z[ids] = pos[:, 2]
         self.steps_on_target[ids] = 0
         self.steps_within[ids] = 0
@@ -810,7 +840,16 @@ class VisualReorientTask(TargetCurriculum):
         if self.cfg.done_action:
             err = quat_angle(st.obj_quat, self.target_quat)
             out["aux"] = (self.cfg.success_tolerance - err)[:, None]
-        if self.depth is not None:
+        if self.fit is not None:
+            gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
+                self._cpu_gen)  # fmt: skip
+            cam = self.depth.camera_points(self.sim, gen).to(dev)
+            counts = self.depth.last_counts.to(dev)
+            rot, pos, _ = self.fit.fit(cam, counts, self.shape, self.scale, self.fit_prev)
+            self.fit_prev = (rot, pos, self.fit_prev[2] | (counts > 0))
+            pts = self.clouds.placed(st.body_pos, st.body_quat, rot, pos, self.target_quat,
+                                     self.shape, self._gen, scale=self.scale)  # fmt: skip
+        elif self.depth is not None:
             gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
                 self._cpu_gen)  # fmt: skip
             pts = self.depth(
