@@ -150,6 +150,22 @@ def test_config_resolver_ambiguity():
     assert config_mod.apply_sets(Two(), ["y.rate=2"]).y.rate == 2.0
 
 
+def test_config_settings_that_depend_on_each_other_come_in_any_order():
+    """Every ``--set`` is applied before any check: a setting whose check needs another
+    (``depth_fit`` needs ``obs=depth-points`` and ``depth_segment``) may come first; a key
+    given twice keeps its last value; a bad combination is still refused, naming the items."""
+    from dexrl.tasks.visual_reorient import VisualReorientConfig
+
+    sets = ["depth_fit=true", "depth_segment=true", "obs=depth-points"]
+    cfg = config_mod.apply_sets(VisualReorientConfig(), sets)
+    assert cfg.depth_fit and cfg.depth_segment and cfg.obs == "depth-points"
+    assert config_mod.apply_sets(cfg, ["depth_points=64", "depth_points=96"]).depth_points == 96
+    with pytest.raises(config_mod.ConfigError, match=r"bad --set depth_fit=true: .*needs"):
+        config_mod.apply_sets(VisualReorientConfig(), ["depth_fit=true"])
+    cfg = config_mod.apply_sets(_Outer(), ["weights.a=0", "inner.rate=2", "weights.b=5"])
+    assert cfg.weights == {"a": 0.0, "b": 5.0} and cfg.inner.rate == 2.0
+
+
 def test_gymnasium_reset_seed_repeats_the_first_observation():
     env = gym.make("dexrl/RotateZ-v0", hand=HAND)
     o1, _ = env.reset(seed=11)

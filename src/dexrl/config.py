@@ -112,7 +112,13 @@ def resolve_key(cfg: Any, key: str) -> str:
 
 
 def apply_sets(cfg: Any, sets: list[str] | tuple[str, ...]) -> Any:
-    """A new config with every ``key=value`` of ``sets`` applied (errors name the item)."""
+    """A new config with every ``key=value`` of ``sets`` applied (errors name the item).
+
+    All of them are applied together and each config checked once, with all its changes:
+    settings that depend on each other (``depth_fit`` needs ``obs=depth-points``) may come
+    in any order. A key given twice keeps its last value."""
+    changes: dict[tuple[str, ...], Any] = {}
+    items: list[str] = []
     for item in sets:
         if "=" not in item:
             raise ConfigError(f"--set expects key=value, got {item!r}")
@@ -123,11 +129,33 @@ def apply_sets(cfg: Any, sets: list[str] | tuple[str, ...]) -> Any:
             value = parse_value(text, hint)
         except (ValueError, SyntaxError, TypeError) as e:
             raise ConfigError(f"bad value for {path}: {text!r} ({e}); expected {hint}") from e
-        try:
-            cfg = _set_path(cfg, path.split("."), value)
-        except (ValueError, TypeError) as e:  # the dataclass's own checks
-            raise ConfigError(f"bad --set {path}={text}: {e}") from e
-    return cfg
+        changes[tuple(path.split("."))] = value
+        items.append(f"{path}={text}")
+    if not changes:
+        return cfg
+    try:
+        return _replace_all(cfg, changes)
+    except (ValueError, TypeError) as e:  # the dataclasses' own checks
+        what = "--set " + " --set ".join(items)
+        raise ConfigError(f"bad {what}: {e}") from e
+
+
+def _replace_all(cfg: Any, changes: dict[tuple[str, ...], Any]) -> Any:
+    """``cfg`` with every (path → value) of ``changes``, each dataclass rebuilt once."""
+    direct: dict[str, Any] = {}
+    nested: dict[str, dict[tuple[str, ...], Any]] = {}
+    for parts, value in changes.items():
+        if len(parts) == 1:
+            direct[parts[0]] = value
+        else:
+            nested.setdefault(parts[0], {})[parts[1:]] = value
+    for head, sub in nested.items():
+        cur = getattr(cfg, head)
+        if isinstance(cur, dict):
+            direct[head] = {**cur, **{p[0]: v for p, v in sub.items()}}
+        else:
+            direct[head] = _replace_all(cur, sub)
+    return dataclasses.replace(cfg, **direct)
 
 
 def override(cfg: Any, **values: Any) -> Any:
