@@ -159,6 +159,10 @@ def test_config_settings_that_depend_on_each_other_come_in_any_order():
     sets = ["depth_fit=true", "depth_segment=true", "obs=depth-points"]
     cfg = config_mod.apply_sets(VisualReorientConfig(), sets)
     assert cfg.depth_fit and cfg.depth_segment and cfg.obs == "depth-points"
+    # keyword overrides (``registry.make_env``'s) go the same way
+    kw = config_mod.override(VisualReorientConfig(), depth_fit=True, depth_segment=True,
+                             obs="depth-points")  # fmt: skip
+    assert kw == cfg
     assert config_mod.apply_sets(cfg, ["depth_points=64", "depth_points=96"]).depth_points == 96
     with pytest.raises(config_mod.ConfigError, match=r"bad --set depth_fit=true: .*needs"):
         config_mod.apply_sets(VisualReorientConfig(), ["depth_fit=true"])

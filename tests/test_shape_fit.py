@@ -10,14 +10,15 @@ import torch
 
 import dexrl  # noqa: F401  (registers the envs)
 from dexrl import registry
+from dexrl.learners.point_student import rotation_angle
 from dexrl.models import objects as objects_mod
-from dexrl.tasks.shape_fit import ShapeFit, _exp
+from dexrl.tasks.rotations import rotvec_matrix
+from dexrl.tasks.shape_fit import ShapeFit
 from dexrl.tasks.visual_reorient import VisualReorientConfig
 
 
 def _angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    tr = (a.transpose(-1, -2) @ b).diagonal(dim1=-2, dim2=-1).sum(-1)
-    return torch.arccos(((tr - 1) / 2).clamp(-1, 1))
+    return rotation_angle(a.transpose(-1, -2) @ b)
 
 
 def _partial_views(shapes, ids, seed: int, noise: float = 0.001, n: int = 128):
@@ -30,7 +31,7 @@ def _partial_views(shapes, ids, seed: int, noise: float = 0.001, n: int = 128):
         view = torch.randn(3, generator=g)
         side = local[(local - local.mean(0)) @ view > 0]
         side = side[torch.randint(0, len(side), (n,), generator=g)]
-        r = _exp(torch.randn(3, generator=g) * 2.0)
+        r = rotvec_matrix(torch.randn(3, generator=g) * 2.0)
         t = 0.05 * torch.randn(3, generator=g)
         pts.append(side @ r.T + t + noise * torch.randn(side.shape, generator=g))
         rots.append(r)
@@ -73,7 +74,7 @@ def test_fit_without_points_keeps_the_last_fit():
     r, t, res = fit.fit(pts, counts, ids, scale)
     assert torch.equal(r, torch.eye(3).expand(2, 3, 3)) and torch.equal(t, torch.zeros(2, 3))
     assert bool(torch.isinf(res).all())
-    prev = (_exp(torch.tensor([[0.3, 0.0, 0.0], [0.0, 1.0, 0.0]])), torch.ones(2, 3),
+    prev = (rotvec_matrix(torch.tensor([[0.3, 0.0, 0.0], [0.0, 1.0, 0.0]])), torch.ones(2, 3),
             torch.tensor([True, True]))  # fmt: skip
     r, t, _ = fit.fit(pts, counts, ids, scale, prev)
     assert torch.equal(r, prev[0]) and torch.equal(t, prev[1])

@@ -88,16 +88,6 @@ def parse_value(text: str, hint: Any) -> Any:
     raise ValueError(f"cannot parse {text!r} as {hint}")
 
 
-def _set_path(cfg: Any, parts: list[str], value: Any) -> Any:
-    head, rest = parts[0], parts[1:]
-    cur = getattr(cfg, head)
-    if not rest:
-        return dataclasses.replace(cfg, **{head: value})
-    if isinstance(cur, dict):
-        return dataclasses.replace(cfg, **{head: {**cur, rest[0]: value}})
-    return dataclasses.replace(cfg, **{head: _set_path(cur, rest, value)})
-
-
 def resolve_key(cfg: Any, key: str) -> str:
     """A full dotted path for ``key`` (a path or a unique suffix of one)."""
     paths = leaf_paths(cfg)
@@ -159,10 +149,11 @@ def _replace_all(cfg: Any, changes: dict[tuple[str, ...], Any]) -> Any:
 
 
 def override(cfg: Any, **values: Any) -> Any:
-    """Keyword overrides by path or unique suffix (``override(cfg, control_hz=20)``)."""
-    for key, value in values.items():
-        cfg = _set_path(cfg, resolve_key(cfg, key.replace("__", ".")).split("."), value)
-    return cfg
+    """Keyword overrides by path or unique suffix (``override(cfg, control_hz=20)``), applied
+    together as :func:`apply_sets` applies its items."""
+    changes = {tuple(resolve_key(cfg, k.replace("__", ".")).split(".")): v
+               for k, v in values.items()}  # fmt: skip
+    return _replace_all(cfg, changes) if changes else cfg
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

@@ -64,11 +64,27 @@ def random_quat(
 
 
 def axis_angle_quat(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Quaternions [n, 4] (wxyz) of turns by ``angle`` [n] (rad) about ``axis`` [n, 3] (any
-    length: normalised here)."""
+    """Quaternions [..., 4] (wxyz) of turns by ``angle`` [...] (rad) about ``axis`` [..., 3]
+    (any length: normalised here)."""
     axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-9)
-    half = (angle / 2)[:, None]
+    half = (angle / 2)[..., None]
     return torch.cat((torch.cos(half), torch.sin(half) * axis), -1)
+
+
+def quat_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Unit quaternions (wxyz) [..., 4] → rotation matrices [..., 3, 3]."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack(
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+        -1,
+    ).reshape(*q.shape[:-1], 3, 3)  # fmt: skip
+
+
+def rotvec_matrix(omega: torch.Tensor) -> torch.Tensor:
+    """Rotation vectors (axis × angle, rad) [..., 3] → rotation matrices [..., 3, 3]."""
+    return quat_matrix(axis_angle_quat(omega, omega.norm(dim=-1)))
 
 
 def yaw_quat(angle: torch.Tensor) -> torch.Tensor:

@@ -25,28 +25,11 @@ from collections.abc import Sequence
 import torch
 
 from dexrl.models.objects import ObjectShape
+from dexrl.tasks.rotations import quat_matrix, rotvec_matrix
 
 TRUNCATE = 0.01
 """Residual (m) beyond which a point is an outlier: left out of the fit and its score
 counted at this value (a stray point of the table or a finger the segmentation kept)."""
-
-
-def _quat_mat(q: torch.Tensor) -> torch.Tensor:
-    """Unit quaternions (wxyz) [..., 4] → rotation matrices [..., 3, 3]."""
-    w, x, y, z = q.unbind(-1)
-    return torch.stack(
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-        -1,
-    ).reshape(*q.shape[:-1], 3, 3)  # fmt: skip
-
-
-def _exp(omega: torch.Tensor) -> torch.Tensor:
-    """Rotation vectors [..., 3] → rotation matrices [..., 3, 3]."""
-    th = omega.norm(dim=-1, keepdim=True)
-    axis = omega / th.clamp(min=1e-12)
-    return _quat_mat(torch.cat((torch.cos(th / 2), torch.sin(th / 2) * axis), -1))
 
 
 class ShapeFit:
@@ -121,7 +104,7 @@ class ShapeFit:
             xi, info = torch.linalg.solve_ex(a, b[..., None])
             xi = torch.where((info == 0)[..., None] & xi[..., 0].isfinite(), xi[..., 0], 0.0)
             # the object-frame points move to Q x + δ: R ← R Qᵀ, t ← t − R δ (R the new one)
-            rot = rot @ _exp(xi[..., :3]).transpose(-1, -2)
+            rot = rot @ rotvec_matrix(xi[..., :3]).transpose(-1, -2)
             t = t - (rot @ xi[..., 3:, None])[..., 0]
         return rot, t
 
@@ -130,12 +113,13 @@ class ShapeFit:
         return self.distance(x, shape, scale)[0].abs().clamp(max=TRUNCATE).mean(-1)
 
     def _random(self, shape: tuple[int, ...]) -> torch.Tensor:
+        # normalised Gaussian quaternions: uniform on SO(3), in any batch shape
         q = torch.randn((*shape, 4), generator=self.gen, device=self.device)
-        return _quat_mat(q / q.norm(dim=-1, keepdim=True))
+        return quat_matrix(q / q.norm(dim=-1, keepdim=True))
 
     def _turn(self, rot: torch.Tensor, sigma: float) -> torch.Tensor:
         v = sigma * torch.randn((*rot.shape[:-2], 3), generator=self.gen, device=self.device)
-        return _exp(v) @ rot
+        return rotvec_matrix(v) @ rot
 
     @torch.no_grad()
     def fit(self, points: torch.Tensor, counts: torch.Tensor, shape: torch.Tensor,

@@ -840,20 +840,19 @@ class VisualReorientTask(TargetCurriculum):
         if self.cfg.done_action:
             err = quat_angle(st.obj_quat, self.target_quat)
             out["aux"] = (self.cfg.success_tolerance - err)[:, None]
+        # the camera's noise is drawn on the CPU, where it renders
+        cam_gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
+            self._cpu_gen)  # fmt: skip
         if self.fit is not None:
-            gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
-                self._cpu_gen)  # fmt: skip
-            cam = self.depth.camera_points(self.sim, gen).to(dev)
+            cam = self.depth.camera_points(self.sim, cam_gen).to(dev)
             counts = self.depth.last_counts.to(dev)
             rot, pos, _ = self.fit.fit(cam, counts, self.shape, self.scale, self.fit_prev)
             self.fit_prev = (rot, pos, self.fit_prev[2] | (counts > 0))
             pts = self.clouds.placed(st.body_pos, st.body_quat, rot, pos, self.target_quat,
                                      self.shape, self._gen, scale=self.scale)  # fmt: skip
         elif self.depth is not None:
-            gen = self._gen if self._gen is not None and self._gen.device.type == "cpu" else (
-                self._cpu_gen)  # fmt: skip
             pts = self.depth(
-                self.sim, self.clouds, self.target_quat, self.shape, gen, scale=self.scale
+                self.sim, self.clouds, self.target_quat, self.shape, cam_gen, scale=self.scale
             )
         elif self.clouds is not None:
             pts = self.clouds(st.body_pos, st.body_quat, st.obj_pos, st.obj_quat,
